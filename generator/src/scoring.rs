@@ -1,0 +1,169 @@
+//! Scores and feedback (DESIGN.md section 7): one number per node, in bands that make any
+//! progress visible, and text that always names the band and why the node stopped there.
+
+use serde::Serialize;
+
+use scenes::program::ProgramError;
+use scenes::rules::Violation;
+use scenes::{ContactPlan, Task};
+
+use crate::prompt::goal_line;
+
+/// Where an evaluation stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Band {
+    /// The program did not run or did not return a plan (score 0).
+    Program,
+    /// The plan broke a static rule (score 0).
+    Rules,
+    /// Discrete goal progress k/N in [0, 1), or all matched with later stages not run.
+    Goal,
+    /// All goal channels match; 1 + K̂/K from the kinematic check.
+    Ik,
+    /// Kinematically feasible; the trajectory optimisation did not converge (score 2).
+    To,
+    /// Kinematically feasible and the TO converged: 2 + 1/(1 + J/J_ref).
+    Valid,
+}
+
+impl Band {
+    /// The band's name as printed.
+    pub fn name(self) -> &'static str {
+        match self {
+            Band::Program => "program",
+            Band::Rules => "rules",
+            Band::Goal => "goal",
+            Band::Ik => "ik",
+            Band::To => "to",
+            Band::Valid => "valid",
+        }
+    }
+}
+
+/// The deepest stage an evaluation may run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Stage {
+    /// Program, static rules and goal progress only.
+    Rules,
+}
+
+/// The outcome of evaluating one program on one task.
+#[derive(Debug, Clone, Serialize)]
+pub struct Evaluation {
+    /// The score, in the bands of DESIGN.md section 7.
+    pub score: f64,
+    /// Where it stopped.
+    pub band: Band,
+    /// Matched / required goal channels (null when no plan was produced).
+    pub goal_progress: Option<f64>,
+    /// Text for the LLM: the band and why.
+    pub feedback: String,
+    /// The program's failure, when it had one.
+    pub program_error: Option<ProgramError>,
+    /// Broken static rules.
+    pub violations: Vec<Violation>,
+    /// The expanded plan, when the program produced one.
+    #[serde(skip)]
+    pub plan: Option<ContactPlan>,
+}
+
+/// Most rule violations spelled out in feedback (the rest are counted).
+const MAX_LISTED: usize = 8;
+
+/// Scores a program run up to the rules stage.
+pub fn score_rules(task: &Task, run: Result<ContactPlan, ProgramError>) -> Evaluation {
+    let plan = match run {
+        Err(e) => {
+            return Evaluation {
+                score: 0.0,
+                band: Band::Program,
+                goal_progress: None,
+                feedback: format!("band program (score 0): the program failed: {e}"),
+                program_error: Some(e),
+                violations: vec![],
+                plan: None,
+            };
+        }
+        Ok(p) => p,
+    };
+    let scene = &task.scene;
+    let violations = scenes::rules::check(scene, &plan);
+    if !violations.is_empty() {
+        let mut fb = format!(
+            "band rules (score 0): the plan ({} modes) breaks {} static rule{}:",
+            plan.len(),
+            violations.len(),
+            if violations.len() == 1 { "" } else { "s" }
+        );
+        for v in violations.iter().take(MAX_LISTED) {
+            let src = plan
+                .sources
+                .get(v.mode)
+                .map(|s| format!(" [{}]", s.describe()))
+                .unwrap_or_default();
+            fb.push_str(&format!("\n- rule {}: {v}{src}", v.rule));
+        }
+        if violations.len() > MAX_LISTED {
+            fb.push_str(&format!(
+                "\n- ... and {} more",
+                violations.len() - MAX_LISTED
+            ));
+        }
+        return Evaluation {
+            score: 0.0,
+            band: Band::Rules,
+            goal_progress: None,
+            feedback: fb,
+            program_error: None,
+            violations,
+            plan: Some(plan),
+        };
+    }
+    let goal = task.goal();
+    let last = plan
+        .modes
+        .last()
+        .cloned()
+        .unwrap_or_else(|| scene.initial_mode());
+    let (k, n) = goal.progress(&last);
+    let progress = k as f64 / n as f64;
+    if k < n {
+        let mut fb = format!(
+            "band goal (score {progress:.2}): {k} of {n} required channels match in the final mode (mode {}):",
+            plan.len() - 1
+        );
+        for g in &goal.discrete {
+            let have = last.values[g.channel];
+            if have != g.value {
+                let name = &scene.channels[g.channel].name;
+                fb.push_str(&format!(
+                    "\n- {}, but it is {have}",
+                    goal_line(name, &g.value)
+                ));
+            }
+        }
+        fb.push_str("\nThe kinematic check runs once every goal channel matches.");
+        return Evaluation {
+            score: progress,
+            band: Band::Goal,
+            goal_progress: Some(progress),
+            feedback: fb,
+            program_error: None,
+            violations,
+            plan: Some(plan),
+        };
+    }
+    Evaluation {
+        score: 1.0,
+        band: Band::Goal,
+        goal_progress: Some(1.0),
+        feedback: format!(
+            "band goal (score 1.00): all {n} required channels match in the final mode of {} modes; the kinematic check was not run (stage rules)",
+            plan.len()
+        ),
+        program_error: None,
+        violations,
+        plan: Some(plan),
+    }
+}
