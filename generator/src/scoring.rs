@@ -41,13 +41,6 @@ impl Band {
     }
 }
 
-/// The deepest stage an evaluation may run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub enum Stage {
-    /// Program, static rules and goal progress only.
-    Rules,
-}
-
 /// The outcome of evaluating one program on one task.
 #[derive(Debug, Clone, Serialize)]
 pub struct Evaluation {

@@ -447,6 +447,10 @@ fn programs_run_as_a_body_or_a_module_and_walk_alternates_feet() {
         },
         "module lines are not shifted"
     );
+    // LLM habits that Starlark accepts: type annotations and print (discarded).
+    let habits = "def generate_contact_plan(scene) -> dict:\n    plan: dict = get_initial_mode()\n    print(plan)\n    return plan\n";
+    let (c, _) = evaluate(&t.scene, habits, &Limits::default()).unwrap();
+    assert_eq!(c.len(), 1);
 }
 
 #[test]

@@ -16,7 +16,8 @@ mod recursion;
 use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
-use starlark::environment::{Globals, GlobalsBuilder, Module};
+use starlark::PrintHandler;
+use starlark::environment::{Globals, GlobalsBuilder, LibraryExtension, Module};
 use starlark::eval::Evaluator;
 use starlark::syntax::{AstModule, Dialect, DialectTypes};
 
@@ -178,9 +179,20 @@ pub fn prepare(src: &str) -> Prepared {
     }
 }
 
-/// The globals every plan program sees: Starlark's standard library and the plan helpers.
+/// The globals every plan program sees: Starlark's standard library, `print` (discarded:
+/// LLMs print while reasoning, and a program has no output but its plan) and the helpers.
 pub fn globals() -> Globals {
-    GlobalsBuilder::standard().with(api::plan_api).build()
+    GlobalsBuilder::extended_by(&[LibraryExtension::Print])
+        .with(api::plan_api)
+        .build()
+}
+
+struct DiscardPrint;
+
+impl PrintHandler for DiscardPrint {
+    fn println(&self, _text: &str) -> starlark::Result<()> {
+        Ok(())
+    }
 }
 
 /// What a successful run returns besides the plan.
@@ -214,6 +226,7 @@ pub fn evaluate(
     let (plan, steps) = Module::with_temp_heap(|module| {
         let mut eval = Evaluator::new(&module);
         eval.extra = Some(&ctx);
+        eval.set_print_handler(&DiscardPrint);
         let setup = |e: anyhow::Error| ProgramError {
             kind: ErrorKind::Internal,
             line: None,
