@@ -174,18 +174,23 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 fn cmd_tasks(lib: &SceneLibrary, json: bool) -> anyhow::Result<()> {
-    let ids = lib.default_tasks();
+    let tasks: Vec<(String, &scenes::Scene, &scenes::Goal)> = lib
+        .scenes()
+        .flat_map(|s| {
+            s.goals
+                .iter()
+                .map(move |g| (format!("{}/default/{}", s.name, g.name), s, g))
+        })
+        .collect();
     if json {
-        let tasks: Vec<_> = ids
+        let list: Vec<_> = tasks
             .iter()
-            .map(|id| {
-                let s = lib.scene(&id.scene).expect("listed scene exists");
-                let g = s.goal(&id.goal).expect("listed goal exists");
+            .map(|(id, s, g)| {
                 json!({
-                    "id": id.to_string(),
-                    "scene": id.scene,
-                    "variation": id.variation,
-                    "goal": id.goal,
+                    "id": id,
+                    "scene": s.name,
+                    "variation": "default",
+                    "goal": g.name,
                     "text": g.text,
                     "channels": s.channels.iter().map(|c| c.name.clone()).collect::<Vec<_>>(),
                     "features": s.features.len(),
@@ -195,20 +200,15 @@ fn cmd_tasks(lib: &SceneLibrary, json: bool) -> anyhow::Result<()> {
             .collect();
         println!(
             "{}",
-            json!({ "tasks": tasks, "variations": "default, mirror, v<N> (N >= 1, seeded jitter)" })
+            json!({ "tasks": list, "variations": "default, mirror, v<N> (N >= 1, seeded jitter)" })
         );
     } else {
-        for id in &ids {
-            let g = lib
-                .scene(&id.scene)
-                .and_then(|s| s.goal(&id.goal))
-                .map(|g| g.text.as_str())
-                .unwrap_or("");
-            println!("{id:<58} {g}");
+        for (id, _, g) in &tasks {
+            println!("{id:<52} {}", g.text);
         }
         eprintln!(
             "{} tasks; variations: default, mirror, v<N> (seeded jitter), e.g. banana/v3/grasp_banana",
-            ids.len()
+            tasks.len()
         );
     }
     Ok(())
