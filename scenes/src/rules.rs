@@ -170,7 +170,8 @@ pub fn check(scene: &Scene, plan: &ContactPlan) -> Vec<Violation> {
                     .and_then(|e| scene.feature(e))
                     .is_some_and(|f| f.object == o)
             };
-            let holders = |mv: &crate::contact::Mode| {
+            // The EEs that are not on one of the object's faces in a mode.
+            let missing_ees = |mv: &crate::contact::Mode| {
                 let missing: Vec<&str> = [(LEFT_EE, "left_ee"), (RIGHT_EE, "right_ee")]
                     .into_iter()
                     .filter(|(ee, _)| !holds(mv, *ee))
@@ -181,7 +182,7 @@ pub fn check(scene: &Scene, plan: &ContactPlan) -> Vec<Violation> {
             match (before, now) {
                 (ContactValue::Object { .. }, ContactValue::Free) => {
                     // Rule 2 at the lift; rule 3: nothing may rest on it.
-                    let miss_before = holders(prev);
+                    let miss_before = missing_ees(prev);
                     if !miss_before.is_empty() {
                         push(
                             2,
@@ -241,8 +242,8 @@ pub fn check(scene: &Scene, plan: &ContactPlan) -> Vec<Violation> {
             if now.is_free() {
                 // Reported where the grip is lost, not again for every mode of the carry;
                 // a lift without both EEs is already reported above.
-                let miss = holders(mode);
-                if !miss.is_empty() && holders(prev).is_empty() {
+                let miss = missing_ees(mode);
+                if !miss.is_empty() && missing_ees(prev).is_empty() {
                     push(
                         2,
                         m,
