@@ -174,23 +174,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 fn cmd_tasks(lib: &SceneLibrary, json: bool) -> anyhow::Result<()> {
-    let tasks: Vec<(String, &scenes::Scene, &scenes::Goal)> = lib
-        .scenes()
-        .flat_map(|s| {
-            s.goals
-                .iter()
-                .map(move |g| (format!("{}/default/{}", s.name, g.name), s, g))
-        })
-        .collect();
+    let tasks: Vec<_> = lib.default_task_goals().collect();
     if json {
         let list: Vec<_> = tasks
             .iter()
             .map(|(id, s, g)| {
                 json!({
-                    "id": id,
-                    "scene": s.name,
-                    "variation": "default",
-                    "goal": g.name,
+                    "id": id.to_string(),
+                    "scene": id.scene,
+                    "variation": id.variation,
+                    "goal": id.goal,
                     "text": g.text,
                     "channels": s.channels.iter().map(|c| c.name.clone()).collect::<Vec<_>>(),
                     "features": s.features.len(),
@@ -204,7 +197,7 @@ fn cmd_tasks(lib: &SceneLibrary, json: bool) -> anyhow::Result<()> {
         );
     } else {
         for (id, _, g) in &tasks {
-            println!("{id:<52} {}", g.text);
+            println!("{:<52} {}", id.to_string(), g.text);
         }
         eprintln!(
             "{} tasks; variations: default, mirror, v<N> (seeded jitter), e.g. banana/v3/grasp_banana",

@@ -171,13 +171,12 @@ pub fn check(scene: &Scene, plan: &ContactPlan) -> Vec<Violation> {
                     .is_some_and(|f| f.object == o)
             };
             // The EEs that are not on one of the object's faces in a mode.
-            let missing_ees = |mv: &crate::contact::Mode| {
-                let missing: Vec<&str> = [(LEFT_EE, "left_ee"), (RIGHT_EE, "right_ee")]
+            let missing_ees = |mv: &crate::contact::Mode| -> Vec<&str> {
+                [(LEFT_EE, "left_ee"), (RIGHT_EE, "right_ee")]
                     .into_iter()
                     .filter(|(ee, _)| !holds(mv, *ee))
                     .map(|(_, n)| n)
-                    .collect();
-                missing
+                    .collect()
             };
             match (before, now) {
                 (ContactValue::Object { .. }, ContactValue::Free) => {

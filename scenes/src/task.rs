@@ -172,18 +172,23 @@ impl SceneLibrary {
         self.scenes.get(name)
     }
 
-    /// The default task id of every goal of every scene.
-    pub fn default_tasks(&self) -> Vec<TaskId> {
-        self.scenes
-            .values()
-            .flat_map(|s| {
-                s.goals.iter().map(|g| TaskId {
+    /// The default-variation task of every goal of every scene, with its scene and goal.
+    pub fn default_task_goals(&self) -> impl Iterator<Item = (TaskId, &Scene, &Goal)> {
+        self.scenes.values().flat_map(|s| {
+            s.goals.iter().map(move |g| {
+                let id = TaskId {
                     scene: s.name.clone(),
                     variation: "default".into(),
                     goal: g.name.clone(),
-                })
+                };
+                (id, s, g)
             })
-            .collect()
+        })
+    }
+
+    /// The default task id of every goal of every scene.
+    pub fn default_tasks(&self) -> Vec<TaskId> {
+        self.default_task_goals().map(|(id, _, _)| id).collect()
     }
 
     /// Resolves a task id.
