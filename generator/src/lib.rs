@@ -2,4 +2,5 @@
 #![warn(missing_docs)]
 
 pub mod prompt;
+pub mod robot_fk;
 pub mod scoring;

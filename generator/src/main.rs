@@ -65,9 +65,32 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Robot model tools.
+    Robot {
+        #[command(subcommand)]
+        command: RobotCommand,
+    },
     /// Internal: evaluate one plan program from stdin (the sandbox worker).
     #[command(name = "__plan-worker", hide = true)]
     PlanWorker,
+}
+
+#[derive(Subcommand)]
+enum RobotCommand {
+    /// Print the world pose of every link for a configuration.
+    Fk {
+        /// JSON file: {"base_pos": [x, y, z], "base_quat_wxyz": [w, x, y, z], "joint_pos": {name: rad}}.
+        /// The base defaults to the origin, unlisted joints to 0.
+        #[arg(long = "q", value_name = "FILE.json")]
+        q: PathBuf,
+        /// Another robot: a URDF (with <stem>.toml beside it when present) or a side file.
+        /// Defaults to the built-in Unitree G1.
+        #[arg(long, value_name = "FILE")]
+        robot: Option<PathBuf>,
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -169,8 +192,34 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             stage: StageArg::Rules,
             json,
         } => cmd_check(&task(&lib, &t)?, &program, json),
+        Command::Robot {
+            command: RobotCommand::Fk { q, robot, json },
+        } => cmd_robot_fk(&q, robot.as_deref(), json),
         Command::PlanWorker => unreachable!("handled before the library loads"),
     }
+}
+
+fn cmd_robot_fk(q_path: &Path, robot: Option<&Path>, json: bool) -> anyhow::Result<()> {
+    let model = match robot {
+        Some(path) => robots::from_path(path).map_err(|e| bad(e.to_string()))?,
+        None => robots::g1::model(),
+    };
+    for w in &model.warnings {
+        eprintln!("motiondisco: note: {w}");
+    }
+    let text =
+        std::fs::read_to_string(q_path).map_err(|e| bad(format!("{}: {e}", q_path.display())))?;
+    let config = generator::robot_fk::parse_configuration(&model, &text)
+        .map_err(|e| bad(format!("{}: {e}", q_path.display())))?;
+    for n in &config.notes {
+        eprintln!("motiondisco: note: {n}");
+    }
+    if json {
+        println!("{}", generator::robot_fk::report_json(&model, &config.q));
+    } else {
+        print!("{}", generator::robot_fk::report_text(&model, &config.q));
+    }
+    Ok(())
 }
 
 fn cmd_tasks(lib: &SceneLibrary, json: bool) -> anyhow::Result<()> {

@@ -6,6 +6,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
+mod robot;
+
 const PPP2: &str = "parkour_pick_place_2/default/place_box_on_table";
 /// A hang guard, not a speed target: the budgets themselves are 0.5 s of wall time.
 const HANG_GUARD: Duration = Duration::from_secs(3);

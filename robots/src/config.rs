@@ -1,0 +1,154 @@
+//! Configurations: neutral and nominal ones, random samples, and the Lie-group operations of
+//! the floating base (`q ⊕ v` and `q1 ⊖ q0`).
+
+use crate::kinematics::{Data, forward_kinematics};
+use crate::model::{BASE_NQ, BASE_NV, ContactFrame, Model};
+use crate::spatial::{Mat3, Vec3, quat_wxyz_to_matrix, skew};
+use nalgebra::{Quaternion, Rotation3, UnitQuaternion};
+
+/// Base at the origin, identity orientation, every joint at zero clamped into its limits.
+pub fn neutral(model: &Model) -> Vec<f64> {
+    let mut q = vec![0.0; model.nq];
+    q[3] = 1.0;
+    for j in 0..model.njoints() {
+        q[BASE_NQ + j] = 0.0f64.clamp(model.lower[j], model.upper[j]);
+    }
+    q
+}
+
+/// The lowest world z of the corners of the contact rectangles that `which` selects, for
+/// configuration `q`; `None` when it selects none.
+pub fn lowest_contact_z(
+    model: &Model,
+    data: &mut Data,
+    q: &[f64],
+    which: impl Fn(&ContactFrame) -> bool,
+) -> Option<f64> {
+    forward_kinematics(model, data, q);
+    let mut low: Option<f64> = None;
+    for c in model.contacts.iter().filter(|c| which(c)) {
+        for p in c.corners(&data.body_pose[c.body]) {
+            low = Some(low.map_or(p.z, |l: f64| l.min(p.z)));
+        }
+    }
+    low
+}
+
+/// Standing configuration with the given joint positions: identity base orientation, base height
+/// chosen so that the lowest sole corner touches z = 0 (base at 0 when there are no soles).
+pub fn standing(model: &Model, joints: &[f64]) -> Vec<f64> {
+    let mut q = neutral(model);
+    q[BASE_NQ..].copy_from_slice(joints);
+    let mut data = Data::new(model);
+    if let Some(z) = lowest_contact_z(model, &mut data, &q, |c| c.channel.ends_with("_sole")) {
+        q[2] = -z;
+    }
+    q
+}
+
+/// The nominal standing posture (side file `[nominal]`), soles on z = 0.
+pub fn nominal(model: &Model) -> Vec<f64> {
+    standing(model, &model.nominal)
+}
+
+/// A random configuration: base position in the box `[-1, 1]^2 × [0, 1.5]`, a uniformly random
+/// orientation, joints uniform within their limits (`[-π, π]` when unlimited). `uniform` returns
+/// samples in `[0, 1)`.
+pub fn random(model: &Model, uniform: &mut impl FnMut() -> f64, q: &mut [f64]) {
+    q[0] = 2.0 * uniform() - 1.0;
+    q[1] = 2.0 * uniform() - 1.0;
+    q[2] = 1.5 * uniform();
+    // Shoemake's uniform quaternion.
+    let (u1, u2, u3) = (uniform(), uniform(), uniform());
+    let tau = std::f64::consts::TAU;
+    let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
+    q[3] = a * (tau * u2).sin();
+    q[4] = a * (tau * u2).cos();
+    q[5] = b * (tau * u3).sin();
+    q[6] = b * (tau * u3).cos();
+    for j in 0..model.njoints() {
+        let (lo, hi) = (
+            model.lower[j].max(-std::f64::consts::PI),
+            model.upper[j].min(std::f64::consts::PI),
+        );
+        q[BASE_NQ + j] = lo + (hi - lo) * uniform();
+    }
+}
+
+/// SO(3) exponential and its left Jacobian `V(w)`, so that `exp([v, w]) = (exp(w), V(w) v)`.
+fn exp_so3_and_v(w: &Vec3) -> (Mat3, Mat3) {
+    let t2 = w.norm_squared();
+    let t = t2.sqrt();
+    let k = skew(w);
+    let (a, b, c) = if t < 1e-4 {
+        // Taylor series keep full precision near zero.
+        (1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0)
+    } else {
+        (t.sin() / t, (1.0 - t.cos()) / t2, (t - t.sin()) / (t2 * t))
+    };
+    let r = Mat3::identity() + k * a + k * k * b;
+    let v = Mat3::identity() + k * b + k * k * c;
+    (r, v)
+}
+
+/// `q ⊕ v`: the configuration reached by following tangent `v` for unit time (base twist in the
+/// base frame, Pinocchio's `integrate`). Writes `out` (length nq).
+pub fn integrate(model: &Model, q: &[f64], v: &[f64], out: &mut [f64]) {
+    assert_eq!(
+        (q.len(), v.len(), out.len()),
+        (model.nq, model.nv, model.nq),
+        "integrate: wrong lengths"
+    );
+    let n = (q[3] * q[3] + q[4] * q[4] + q[5] * q[5] + q[6] * q[6]).sqrt();
+    let r0 = quat_wxyz_to_matrix(q[3] / n, q[4] / n, q[5] / n, q[6] / n);
+    let (dr, vmat) = exp_so3_and_v(&Vec3::new(v[3], v[4], v[5]));
+    let p = Vec3::new(q[0], q[1], q[2]) + r0 * (vmat * Vec3::new(v[0], v[1], v[2]));
+    let q0 = UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[4], q[5], q[6]));
+    let q1 = q0 * UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(dr));
+    let c = q1.quaternion();
+    // Keep the hemisphere of the input so that small steps give small changes in q.
+    let s = if c.w * q[3] + c.i * q[4] + c.j * q[5] + c.k * q[6] < 0.0 {
+        -1.0
+    } else {
+        1.0
+    };
+    out[..7].copy_from_slice(&[p.x, p.y, p.z, s * c.w, s * c.i, s * c.j, s * c.k]);
+    for j in 0..model.njoints() {
+        out[BASE_NQ + j] = q[BASE_NQ + j] + v[BASE_NV + j];
+    }
+}
+
+/// Rotation vector of a unit quaternion (w, xyz), the shortest arc. Uses atan2, not acos, so
+/// that micro-radian rotations keep full precision.
+fn quat_log(w: f64, xyz: Vec3) -> Vec3 {
+    let (w, xyz) = if w < 0.0 { (-w, -xyz) } else { (w, xyz) };
+    let s = xyz.norm();
+    if s < 1e-8 {
+        // 2 atan2(s, w) / s → 2/w (1 - s²/(3w²)) as s → 0.
+        return xyz * (2.0 / w) * (1.0 - s * s / (3.0 * w * w));
+    }
+    xyz * (2.0 * s.atan2(w) / s)
+}
+
+/// `q1 ⊖ q0`: the tangent `v` with `q0 ⊕ v = q1` (Pinocchio's `difference`). Writes `out` (nv).
+pub fn difference(model: &Model, q0: &[f64], q1: &[f64], out: &mut [f64]) {
+    assert_eq!(
+        (q0.len(), q1.len(), out.len()),
+        (model.nq, model.nq, model.nv),
+        "difference: wrong lengths"
+    );
+    let uq = |q: &[f64]| UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[4], q[5], q[6]));
+    let (a, b) = (uq(q0), uq(q1));
+    let rel = (a.inverse() * b).into_inner();
+    let w = quat_log(rel.w, Vec3::new(rel.i, rel.j, rel.k));
+    let (_, vmat) = exp_so3_and_v(&w);
+    let dp = a.inverse_transform_vector(
+        &(Vec3::new(q1[0], q1[1], q1[2]) - Vec3::new(q0[0], q0[1], q0[2])),
+    );
+    // V(w) is invertible for |w| < 2π, which the shortest-arc log guarantees.
+    let lin = vmat.try_inverse().unwrap_or_else(Mat3::identity) * dp;
+    out[..6].copy_from_slice(&[lin.x, lin.y, lin.z, w.x, w.y, w.z]);
+    for j in 0..model.njoints() {
+        out[BASE_NV + j] = q1[BASE_NQ + j] - q0[BASE_NQ + j];
+    }
+}
