@@ -93,10 +93,12 @@ enum RobotCommand {
     },
 }
 
-#[derive(Clone, Copy, ValueEnum)]
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum StageArg {
     /// Program, static rules and goal progress.
     Rules,
+    /// ... and the kinematic feasibility check.
+    Ik,
 }
 
 /// Bad input: exit code 2.
@@ -189,9 +191,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Check {
             task: t,
             program,
-            stage: StageArg::Rules,
+            stage,
             json,
-        } => cmd_check(&task(&lib, &t)?, &program, json),
+        } => cmd_check(&task(&lib, &t)?, &program, stage, json),
         Command::Robot {
             command: RobotCommand::Fk { q, robot, json },
         } => cmd_robot_fk(&q, robot.as_deref(), json),
@@ -292,13 +294,21 @@ fn cmd_plan(task: &Task, path: &Path, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn cmd_check(task: &Task, path: &Path, json: bool) -> anyhow::Result<()> {
+fn cmd_check(task: &Task, path: &Path, stage: StageArg, json: bool) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let run = run_program(task, path)?;
     let t_program = t0.elapsed();
     let t1 = Instant::now();
     let ev: Evaluation = score_rules(task, run);
     let t_rules = t1.elapsed();
+    let t2 = Instant::now();
+    let (ev, ik) = if stage == StageArg::Ik {
+        let model = robots::g1::model();
+        generator::scoring::score_ik(task, &model, ev, &solver::ik::Settings::default())
+    } else {
+        (ev, None)
+    };
+    let t_ik = ik.as_ref().map(|_| t2.elapsed());
     if json {
         let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
         println!(
@@ -312,9 +322,9 @@ fn cmd_check(task: &Task, path: &Path, json: bool) -> anyhow::Result<()> {
                 "modes": ev.plan.as_ref().map(|p| p.len()),
                 "program_error": ev.program_error,
                 "violations": ev.violations,
-                "ik": null,
+                "ik": ik.as_ref().map(generator::scoring::ik_json),
                 "to": null,
-                "timing_ms": { "program": ms(t_program), "rules": ms(t_rules), "total": ms(t0.elapsed()) },
+                "timing_ms": { "program": ms(t_program), "rules": ms(t_rules), "ik": t_ik.map(ms), "total": ms(t0.elapsed()) },
             })
         );
     } else {

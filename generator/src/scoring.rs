@@ -160,3 +160,75 @@ pub fn score_rules(task: &Task, run: Result<ContactPlan, ProgramError>) -> Evalu
         plan: Some(plan),
     }
 }
+
+/// Runs the kinematic check on an evaluation that reached the goal (all channels matched) and
+/// scores it in the ik band: `1 + K̂/K`, 2 when the whole plan is feasible. Evaluations that
+/// stopped earlier are returned unchanged, with no report.
+pub fn score_ik(
+    task: &Task,
+    model: &robots::Model,
+    ev: Evaluation,
+    settings: &solver::ik::Settings,
+) -> (Evaluation, Option<solver::ik::Report>) {
+    let reached = ev.band == Band::Goal && ev.goal_progress == Some(1.0);
+    let Some(plan) = ev.plan.as_ref().filter(|_| reached) else {
+        return (ev, None);
+    };
+    let report = solver::ik::check(&task.scene, model, plan, settings);
+    let score = 1.0 + report.prefix as f64 / report.modes.max(1) as f64;
+    let feedback = if report.feasible {
+        format!(
+            "band ik (score {score:.2}): {} The trajectory optimisation was not run (stage ik).",
+            report.feedback
+        )
+    } else {
+        let src = report
+            .failed_mode
+            .and_then(|m| plan.sources.get(m))
+            .map(|s| {
+                format!(
+                    " (mode {} comes from {})",
+                    report.failed_mode.unwrap_or(0),
+                    s.describe()
+                )
+            })
+            .unwrap_or_default();
+        format!("band ik (score {score:.2}): {}{src}", report.feedback)
+    };
+    (
+        Evaluation {
+            score,
+            band: Band::Ik,
+            feedback,
+            ..ev
+        },
+        Some(report),
+    )
+}
+
+/// The `ik` object of `check --json` (DESIGN.md section 12).
+pub fn ik_json(report: &solver::ik::Report) -> serde_json::Value {
+    let cause = report.cause.as_ref().map(|c| {
+        serde_json::json!({
+            "channel": c.channel,
+            "feature": c.feature,
+            "constraint": c.constraint,
+            "bodies": c.bodies.as_ref().map(|(a, b)| [a, b]),
+            "amount": c.amount,
+            "at_joint_limits": c.at_limits,
+            "text": c.text,
+            "transition": report.failed_transition,
+        })
+    });
+    serde_json::json!({
+        "feasible": report.feasible,
+        "prefix": report.prefix,
+        "modes": report.modes,
+        "failed_mode": report.failed_mode,
+        "cause": cause,
+        "feedback": report.feedback,
+        "iterations": report.iterations,
+        "solves": report.solves,
+        "knots": report.knots.len(),
+    })
+}

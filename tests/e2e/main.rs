@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
+mod ik;
 mod robot;
 
 const PPP2: &str = "parkour_pick_place_2/default/place_box_on_table";

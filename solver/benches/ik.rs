@@ -1,0 +1,71 @@
+//! Kinematic-check benchmark: wall time per plan over the reference plans (one core).
+//! Run with `cargo bench -p solver`. Targets: median < 0.3 s, max < 1 s.
+
+use std::path::PathBuf;
+
+use scenes::program::{Limits, evaluate};
+use scenes::{SceneLibrary, TaskId};
+use solver::ik::{Settings, check};
+
+/// (task, fixture) pairs: the reference plans and the intent-skipping ones.
+const PLANS: &[(&str, &str)] = &[
+    (
+        "parkour_pick_place_2/default/place_box_on_table",
+        "parkour_pick_place_2.py",
+    ),
+    (
+        "parkour_pick_place_2/default/place_box_on_table",
+        "parkour_pick_place_2_from_floor.py",
+    ),
+];
+
+fn main() {
+    let lib = match SceneLibrary::builtin() {
+        Ok(l) => l,
+        Err(e) => return eprintln!("scenes: {e}"),
+    };
+    let model = robots::g1::model();
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/plans");
+    let mut times = Vec::new();
+    println!(
+        "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8}",
+        "plan", "modes", "verdict", "solves", "QPs", "time s"
+    );
+    for (id, file) in PLANS {
+        let (Ok(tid), Ok(src)) = (TaskId::parse(id), std::fs::read_to_string(dir.join(file)))
+        else {
+            continue;
+        };
+        let Ok(task) = lib.task(&tid) else { continue };
+        let Ok((plan, _)) = evaluate(&task.scene, &src, &Limits::default()) else {
+            continue;
+        };
+        let r = check(&task.scene, &model, &plan, &Settings::default());
+        let verdict = if r.feasible {
+            "feasible".to_string()
+        } else {
+            format!("fails@{}", r.failed_mode.unwrap_or(0))
+        };
+        println!(
+            "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8.2}",
+            format!("{id} {file}"),
+            r.modes,
+            verdict,
+            r.solves,
+            r.iterations,
+            r.solve_time
+        );
+        times.push(r.solve_time);
+    }
+    times.sort_by(f64::total_cmp);
+    if times.is_empty() {
+        return;
+    }
+    let median = times[times.len() / 2];
+    let max = times[times.len() - 1];
+    println!(
+        "median {median:.2} s (target < 0.3 s: {}), max {max:.2} s (target < 1 s: {})",
+        if median < 0.3 { "met" } else { "MISSED" },
+        if max < 1.0 { "met" } else { "MISSED" }
+    );
+}

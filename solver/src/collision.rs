@@ -1,0 +1,152 @@
+//! Signed-distance queries between robot primitives and scene boxes (parry3d, f64).
+//!
+//! Shapes carry no pose; every query takes the poses. A query returns the signed distance
+//! (negative = penetration depth), the witness point on each shape and the unit normal
+//! pointing from the first shape towards the second, all in world coordinates.
+
+use parry3d_f64::glamx::DMat3;
+use parry3d_f64::math::{Pose, Rotation, Vector};
+use parry3d_f64::shape::{Ball, Capsule, Cuboid, Cylinder, SharedShape};
+use robots::spatial::{Mat3, Se3, Vec3};
+
+/// A shape ready for queries.
+#[derive(Clone)]
+pub struct Collidable {
+    /// The parry shape in its own frame.
+    pub shape: SharedShape,
+    /// Rotation applied before the placement (parry cylinders run along y, ours along z).
+    pub local: Se3,
+}
+
+impl Collidable {
+    /// From a robot collider shape.
+    pub fn from_robot(shape: &robots::Shape) -> Self {
+        match *shape {
+            robots::Shape::Sphere { radius } => Collidable {
+                shape: SharedShape::new(Ball::new(radius)),
+                local: Se3::IDENTITY,
+            },
+            robots::Shape::Capsule {
+                half_length,
+                radius,
+            } => Collidable {
+                shape: SharedShape::new(Capsule::new_z(half_length, radius)),
+                local: Se3::IDENTITY,
+            },
+            robots::Shape::Cuboid { half_extents: h } => Collidable {
+                shape: SharedShape::new(Cuboid::new(Vector::new(h.x, h.y, h.z))),
+                local: Se3::IDENTITY,
+            },
+            robots::Shape::Cylinder {
+                half_length,
+                radius,
+            } => Collidable {
+                shape: SharedShape::new(Cylinder::new(half_length, radius)),
+                // Rotate parry's y axis onto our z axis.
+                local: Se3::new(
+                    Mat3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0),
+                    Vec3::zeros(),
+                ),
+            },
+        }
+    }
+
+    /// An axis-aligned box of the given half extents.
+    pub fn cuboid(half: Vec3) -> Self {
+        Collidable {
+            shape: SharedShape::new(Cuboid::new(Vector::new(half.x, half.y, half.z))),
+            local: Se3::IDENTITY,
+        }
+    }
+}
+
+/// Result of a proximity query.
+#[derive(Clone, Copy, Debug)]
+pub struct Proximity {
+    /// Signed distance, m (negative: penetration depth).
+    pub distance: f64,
+    /// Witness point on the first shape, world.
+    pub point_a: Vec3,
+    /// Witness point on the second shape, world.
+    pub point_b: Vec3,
+    /// Unit normal from the first shape towards the second, world.
+    pub normal: Vec3,
+}
+
+fn parry_pose(p: &Se3) -> Pose {
+    let r = &p.rot;
+    let m = DMat3::from_cols_array(&[
+        r[(0, 0)],
+        r[(1, 0)],
+        r[(2, 0)],
+        r[(0, 1)],
+        r[(1, 1)],
+        r[(2, 1)],
+        r[(0, 2)],
+        r[(1, 2)],
+        r[(2, 2)],
+    ]);
+    Pose::from_parts(
+        Vector::new(p.trans.x, p.trans.y, p.trans.z),
+        Rotation::from_mat3(&m),
+    )
+}
+
+fn v3(v: Vector) -> Vec3 {
+    Vec3::new(v.x, v.y, v.z)
+}
+
+/// Signed distance between `a` at `pose_a` and `b` at `pose_b`, when below `within`.
+pub fn proximity(
+    a: &Collidable,
+    pose_a: &Se3,
+    b: &Collidable,
+    pose_b: &Se3,
+    within: f64,
+) -> Option<Proximity> {
+    let pa = parry_pose(&pose_a.compose(&a.local));
+    let pb = parry_pose(&pose_b.compose(&b.local));
+    let c = parry3d_f64::query::contact(&pa, a.shape.as_ref(), &pb, b.shape.as_ref(), within)
+        .ok()??;
+    Some(Proximity {
+        distance: c.dist,
+        point_a: v3(c.point1),
+        point_b: v3(c.point2),
+        normal: v3(c.normal1),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn separated_and_penetrating_boxes_give_signed_distances() {
+        let a = Collidable::cuboid(Vec3::new(0.5, 0.5, 0.5));
+        let ball = Collidable::from_robot(&robots::Shape::Sphere { radius: 0.1 });
+        let at = |x: f64| Se3::new(Mat3::identity(), Vec3::new(x, 0.0, 0.0));
+        let far = proximity(&ball, &at(1.0), &a, &at(0.0), 1.0).expect("within range");
+        assert!((far.distance - 0.4).abs() < 1e-12);
+        assert!(
+            (far.normal - Vec3::new(-1.0, 0.0, 0.0)).norm() < 1e-12,
+            "{:?}",
+            far.normal
+        );
+        let deep = proximity(&ball, &at(0.55), &a, &at(0.0), 1.0).expect("touching");
+        assert!((deep.distance + 0.05).abs() < 1e-12);
+        assert!(proximity(&ball, &at(3.0), &a, &at(0.0), 0.5).is_none());
+    }
+
+    #[test]
+    fn cylinders_run_along_z() {
+        let c = Collidable::from_robot(&robots::Shape::Cylinder {
+            half_length: 0.5,
+            radius: 0.1,
+        });
+        let floor = Collidable::cuboid(Vec3::new(2.0, 2.0, 0.1));
+        let up = Se3::new(Mat3::identity(), Vec3::new(0.0, 0.0, 0.7));
+        let slab = Se3::new(Mat3::identity(), Vec3::new(0.0, 0.0, -0.1));
+        let p = proximity(&c, &up, &floor, &slab, 1.0).expect("in range");
+        assert!((p.distance - 0.2).abs() < 1e-9, "{}", p.distance);
+    }
+}

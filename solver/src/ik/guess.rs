@@ -1,0 +1,287 @@
+//! The warm start: nominal posture, the base placed where each mode's contacts imply, walks
+//! interpolated toward the next non-walk mode, carried objects in front of the pelvis.
+
+use robots::spatial::Vec3;
+use scenes::scene::{ChannelKind, LEFT_EE, LEFT_SOLE, RIGHT_EE, RIGHT_SOLE};
+use scenes::{ContactPlan, ContactValue, ModeSource};
+
+use super::plan::KnotKind;
+use super::problem::{Problem, REST_GAP, State, object_pose};
+
+/// Pelvis height above the soles in the nominal posture, m.
+const STAND: f64 = 0.757;
+/// Horizontal distance from the pelvis to a grasp target, m.
+const REACH: f64 = 0.36;
+/// A carried object's centre ahead of the pelvis, m.
+const CARRY: f64 = 0.38;
+
+#[derive(Clone, Copy, Debug)]
+struct Base {
+    x: f64,
+    y: f64,
+    z: f64,
+    yaw: f64,
+}
+
+fn clamp_into(p: Vec3, center: Vec3, u: Vec3, v: Vec3, half: [f64; 2], inset: f64) -> Vec3 {
+    let rel = p - center;
+    let a = rel
+        .dot(&u)
+        .clamp(-(half[0] - inset).max(0.0), (half[0] - inset).max(0.0));
+    let b = rel
+        .dot(&v)
+        .clamp(-(half[1] - inset).max(0.0), (half[1] - inset).max(0.0));
+    center + u * a + v * b
+}
+
+/// A warm-start state for `p`, whose modes are the first ones of `plan`.
+pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
+    let scene = p.scene;
+    let model = p.model;
+    let nmodes = p.layout.knots.last().map_or(0, |k| k.mode + 1);
+    let start = Base {
+        x: scene.robot.base_xyz[0],
+        y: scene.robot.base_xyz[1],
+        z: scene.robot.base_xyz[2],
+        yaw: scene.robot.base_yaw,
+    };
+    let floor_top = scene.objects[scene.robot.support].top_z();
+    // Object positions as the modes go, and the base each mode implies.
+    let mut obj: Vec<[f64; 4]> = p
+        .movables
+        .iter()
+        .map(|&o| {
+            let x = scene.objects[o].xyz;
+            [x[0], x[1], x[2], 0.0]
+        })
+        .collect();
+    let mut bases: Vec<Option<Base>> = vec![None; nmodes];
+    let mut objs_by_mode: Vec<Vec<[f64; 4]>> = Vec::with_capacity(nmodes);
+    let mut prev = start;
+    for k in 0..nmodes {
+        let values = &plan.modes[k].values;
+        let mut b = prev;
+        // Soles: the pelvis over the highest support, inside any new raised surface.
+        let mut top = f64::NEG_INFINITY;
+        let mut raised: Option<Vec3> = None;
+        for c in [LEFT_SOLE, RIGHT_SOLE] {
+            if let ContactValue::Env { env_id } = values[c]
+                && let Some(f) = scene.feature(env_id)
+            {
+                let o = &scene.objects[f.object];
+                let t = o.top_z();
+                top = top.max(t);
+                if t > floor_top + 0.05 {
+                    let r = o.rect(f.face);
+                    let at = clamp_into(
+                        Vec3::new(prev.x, prev.y, t),
+                        Vec3::from(r.center),
+                        Vec3::from(r.u),
+                        Vec3::from(r.v),
+                        r.half,
+                        0.15,
+                    );
+                    raised = Some(at);
+                }
+            }
+        }
+        if top.is_finite() {
+            b.z = top + STAND;
+        }
+        if let Some(at) = raised {
+            b.x = at.x;
+            b.y = at.y;
+        }
+        // Hands: stand back from the mean target, facing it.
+        let mut targets = Vec::new();
+        for c in [LEFT_EE, RIGHT_EE] {
+            if let ContactValue::Env { env_id } = values[c]
+                && let Some(face) = p.face(env_id)
+            {
+                let holder = face
+                    .slot
+                    .map_or(robots::spatial::Se3::IDENTITY, |s| object_pose(&obj[s]));
+                targets.push(holder.act_point(&face.center));
+            }
+        }
+        let holding = !targets.is_empty();
+        if holding && raised.is_none() {
+            let t = targets.iter().fold(Vec3::zeros(), |a, x| a + x) / targets.len() as f64;
+            let (dx, dy) = (t.x - prev.x, t.y - prev.y);
+            let dist = (dx * dx + dy * dy).sqrt();
+            let yaw = if dist > 0.05 { dy.atan2(dx) } else { prev.yaw };
+            b.yaw = yaw;
+            b.x = t.x - REACH * yaw.cos();
+            b.y = t.y - REACH * yaw.sin();
+        }
+        // Objects: carried ones ride ahead of the pelvis; placed ones land on their support.
+        for (s, &o) in p.movables.iter().enumerate() {
+            let c = scene
+                .channels
+                .iter()
+                .position(|ch| ch.kind == ChannelKind::Object(o));
+            let Some(c) = c else { continue };
+            match values[c] {
+                ContactValue::Free => {
+                    let h = scene.objects[o].shape.half_extents();
+                    obj[s] = [
+                        b.x + CARRY * b.yaw.cos(),
+                        b.y + CARRY * b.yaw.sin(),
+                        (b.z).max(top + h[2] + 0.3),
+                        b.yaw,
+                    ];
+                }
+                ContactValue::Object { env_id, .. }
+                    if k > 0 && plan.modes[k - 1].values[c] != values[c] =>
+                {
+                    if let Some(f) = scene.feature(env_id) {
+                        let r = scene.objects[f.object].rect(f.face);
+                        let h = scene.objects[o].shape.half_extents();
+                        let support_pose = match p.slot_of[f.object] {
+                            Some(ss) => {
+                                Vec3::new(obj[ss][0], obj[ss][1], obj[ss][2])
+                                    - Vec3::from(scene.objects[f.object].xyz)
+                            }
+                            None => Vec3::zeros(),
+                        };
+                        let center = Vec3::from(r.center) + support_pose;
+                        let at = clamp_into(
+                            Vec3::new(obj[s][0], obj[s][1], 0.0),
+                            center,
+                            Vec3::from(r.u),
+                            Vec3::from(r.v),
+                            r.half,
+                            h[0].max(h[1]),
+                        );
+                        obj[s] = [at.x, at.y, center.z + h[2] + REST_GAP, 0.0];
+                    }
+                }
+                _ => {}
+            }
+        }
+        let walk = matches!(plan.sources.get(k), Some(ModeSource::Walk { .. }));
+        if !walk {
+            bases[k] = Some(b);
+        }
+        objs_by_mode.push(obj.clone());
+        prev = b;
+    }
+    // Walk modes: interpolate between the bases before and after.
+    let known: Vec<usize> = (0..nmodes).filter(|&k| bases[k].is_some()).collect();
+    let mut filled = vec![start; nmodes];
+    for k in 0..nmodes {
+        filled[k] = match bases[k] {
+            Some(b) => b,
+            None => {
+                let before = known.iter().rev().find(|&&j| j < k).copied();
+                let after = known.iter().find(|&&j| j > k).copied();
+                match (before, after) {
+                    (Some(a), Some(c)) => {
+                        let t = (k - a) as f64 / (c - a) as f64;
+                        let (ba, bc) = (bases[a].unwrap_or(start), bases[c].unwrap_or(start));
+                        Base {
+                            x: ba.x + t * (bc.x - ba.x),
+                            y: ba.y + t * (bc.y - ba.y),
+                            z: ba.z + t * (bc.z - ba.z),
+                            yaw: ba.yaw + t * (bc.yaw - ba.yaw),
+                        }
+                    }
+                    (Some(a), None) => bases[a].unwrap_or(start),
+                    (None, Some(c)) => bases[c].unwrap_or(start),
+                    (None, None) => start,
+                }
+            }
+        };
+    }
+    // Knots.
+    let mut q = Vec::new();
+    let mut objs = Vec::new();
+    for knot in &p.layout.knots {
+        let b = match knot.kind {
+            KnotKind::Interior => filled[knot.mode],
+            KnotKind::Switch => {
+                let (a, c) = (filled[knot.mode - 1], filled[knot.mode]);
+                Base {
+                    x: 0.5 * (a.x + c.x),
+                    y: 0.5 * (a.y + c.y),
+                    z: 0.5 * (a.z + c.z),
+                    yaw: 0.5 * (a.yaw + c.yaw),
+                }
+            }
+        };
+        let mut qk = robots::config::neutral(model);
+        qk[0] = b.x;
+        qk[1] = b.y;
+        qk[2] = b.z;
+        qk[3] = (b.yaw / 2.0).cos();
+        qk[6] = (b.yaw / 2.0).sin();
+        for j in 0..model.njoints() {
+            qk[model.idx_q(j)] = model.nominal[j];
+        }
+        q.push(qk);
+        let m = match knot.kind {
+            KnotKind::Interior => knot.mode,
+            KnotKind::Switch => knot.mode - 1,
+        };
+        objs.push(objs_by_mode[m].clone());
+    }
+    let mut state = State {
+        q,
+        obj: objs,
+        phase: Vec::new(),
+    };
+    state.phase = initial_phases(p, &state);
+    state
+}
+
+/// Phase variables read off the knots: each contact where its first knot puts it, projected
+/// onto the face.
+fn initial_phases(p: &Problem, state: &State) -> Vec<Vec<f64>> {
+    let mut data = robots::Data::new(p.model);
+    let mut out = Vec::new();
+    for ph in p.phases() {
+        let k = ph.knots[0];
+        let Some(env_id) = ph.value.env_id() else {
+            out.push(vec![0.0; 3]);
+            continue;
+        };
+        let Some(face) = p.face(env_id) else {
+            out.push(vec![0.0; 3]);
+            continue;
+        };
+        let holder = p.holder_pose(state, k, &face);
+        let inv = holder.inverse();
+        match p.scene.channels[ph.channel].kind {
+            ChannelKind::Sole | ChannelKind::Ee => {
+                robots::forward_kinematics(p.model, &mut data, &state.q[k]);
+                let (point, heading) = match p.contact_frame(ph.channel) {
+                    Some(f) => {
+                        let pose = f.world_pose(&data.body_pose[f.body]);
+                        (pose.trans, pose.rot.column(0).into_owned())
+                    }
+                    None => (holder.trans, Vec3::x()),
+                };
+                let local = inv.act_point(&point);
+                let on = clamp_into(local, face.center, face.u, face.v, face.half, 0.1);
+                let mut x = vec![on.x, on.y, on.z];
+                if p.scene.channels[ph.channel].kind == ChannelKind::Sole {
+                    let h = inv.rot * heading;
+                    x.push(h.dot(&face.v).atan2(h.dot(&face.u)));
+                }
+                out.push(x);
+            }
+            ChannelKind::Object(o) => {
+                let s = p.slot_of[o].unwrap_or(0);
+                let pos = Vec3::new(state.obj[k][s][0], state.obj[k][s][1], state.obj[k][s][2]);
+                let rel = inv.act_point(&pos) - face.center;
+                let holder_yaw = face.slot.map_or(0.0, |hs| state.obj[k][hs][3]);
+                out.push(vec![
+                    rel.dot(&face.u),
+                    rel.dot(&face.v),
+                    state.obj[k][s][3] - holder_yaw,
+                ]);
+            }
+        }
+    }
+    out
+}

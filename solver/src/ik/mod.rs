@@ -1,0 +1,349 @@
+//! The sequential kinematic feasibility check (DESIGN.md section 5; paper sections 3.1, 3.2.4):
+//! one multiple-shooting problem over the whole expanded plan, and on failure the longest
+//! feasible prefix by bisection with the first failing mode and its cause.
+
+pub mod guess;
+pub mod plan;
+pub mod problem;
+pub mod solve;
+
+use std::time::Instant;
+
+use robots::Model;
+use scenes::scene::ChannelKind;
+use scenes::{ContactPlan, Mode, Scene};
+
+pub use problem::{Weights, What};
+pub use solve::{Settings, Status};
+
+use plan::KnotKind;
+use problem::{Problem, Row, State};
+
+/// Why the plan fails, for the search's feedback and `check --json`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Cause {
+    /// The channel concerned (`right_ee`, `white_box`), if any.
+    pub channel: Option<String>,
+    /// The feature concerned (`table_tall top (env_id 8)`), if any.
+    pub feature: Option<String>,
+    /// `reach`, `orientation`, `inside`, `heading`, `rest`, `collision`, `start`.
+    pub constraint: String,
+    /// For collisions: the two bodies.
+    pub bodies: Option<(String, String)>,
+    /// Size of the violation (m, or the sine of the angle for orientations).
+    pub amount: f64,
+    /// Joints at a limit at the failing knot.
+    pub at_limits: Vec<String>,
+    /// One sentence.
+    pub text: String,
+}
+
+/// The output at one knot, for the TO's warm start.
+#[derive(Clone, Debug)]
+pub struct KnotOut {
+    /// Mode index.
+    pub mode: usize,
+    /// Whether the knot is the switch into `mode`.
+    pub switch: bool,
+    /// Robot configuration (the model's `q`).
+    pub q: Vec<f64>,
+    /// Pose (x, y, z, yaw) of each movable object, by name.
+    pub objects: Vec<(String, [f64; 4])>,
+}
+
+/// The verdict of the check.
+#[derive(Clone, Debug)]
+pub struct Report {
+    /// The whole plan is kinematically feasible.
+    pub feasible: bool,
+    /// Number of modes of the plan.
+    pub modes: usize,
+    /// Longest feasible prefix K̂ (modes 0..K̂-1 feasible); `modes` when feasible.
+    pub prefix: usize,
+    /// The first failing mode (= `prefix`), when infeasible.
+    pub failed_mode: Option<usize>,
+    /// Whether the failure is the transition into `failed_mode` rather than the mode itself.
+    pub failed_transition: bool,
+    /// The cause, when infeasible.
+    pub cause: Option<Cause>,
+    /// Feedback in the paper's phrasing.
+    pub feedback: String,
+    /// Knots of the last feasible solve (the whole plan when feasible, else the prefix).
+    pub knots: Vec<KnotOut>,
+    /// QP solves over all solves.
+    pub iterations: usize,
+    /// Number of prefix solves (1 when the whole plan is feasible).
+    pub solves: usize,
+    /// Wall time, s.
+    pub solve_time: f64,
+}
+
+struct Attempt {
+    status: Status,
+    state: State,
+    rows: Vec<Row>,
+    layout: plan::Layout,
+    iterations: usize,
+}
+
+fn attempt(
+    scene: &Scene,
+    model: &Model,
+    plan: &ContactPlan,
+    n: usize,
+    settings: &Settings,
+    warm: Option<&State>,
+) -> Attempt {
+    let layout = plan::layout(&plan.modes[..n]);
+    let problem = Problem::new(scene, model, layout.clone(), Weights::default());
+    let state = match warm {
+        Some(w) => {
+            let nk = problem.vars.knots;
+            let np = problem.vars.phase_offset.len();
+            State {
+                q: w.q[..nk].to_vec(),
+                obj: w.obj[..nk].to_vec(),
+                phase: w.phase[..np].to_vec(),
+            }
+        }
+        None => guess::warm_start(&problem, plan),
+    };
+    let out = solve::solve(&problem, state, settings);
+    Attempt {
+        status: out.status,
+        state: out.state,
+        rows: out.rows,
+        layout,
+        iterations: out.info.iterations,
+    }
+}
+
+/// Checks `plan` (whose mode 0 is the scene's initial mode) for kinematic feasibility.
+pub fn check(scene: &Scene, model: &Model, plan: &ContactPlan, settings: &Settings) -> Report {
+    let t0 = Instant::now();
+    let k = plan.modes.len();
+    let full = attempt(scene, model, plan, k, settings, None);
+    let mut iterations = full.iterations;
+    let mut solves = 1;
+    if full.status == Status::Feasible {
+        return Report {
+            feasible: true,
+            modes: k,
+            prefix: k,
+            failed_mode: None,
+            failed_transition: false,
+            cause: None,
+            feedback: format!("The full contact sequence is kinematically feasible ({k} modes)."),
+            knots: knots_out(scene, &full),
+            iterations,
+            solves,
+            solve_time: t0.elapsed().as_secs_f64(),
+        };
+    }
+    // Bisection over prefix lengths: lo feasible (0 = none known), hi infeasible.
+    let (mut lo, mut hi) = (0usize, k);
+    let mut best_feasible: Option<Attempt> = None;
+    let mut failing = full;
+    while hi - lo > 1 {
+        let mid = (lo + hi) / 2;
+        let a = attempt(scene, model, plan, mid, settings, Some(&failing.state));
+        iterations += a.iterations;
+        solves += 1;
+        if a.status == Status::Feasible {
+            lo = mid;
+            best_feasible = Some(a);
+        } else {
+            hi = mid;
+            failing = a;
+        }
+    }
+    let failed = hi - 1;
+    let (cause, transition) = cause_of(scene, model, &plan.modes, &failing, failed);
+    let mut feedback =
+        format!("IK infeasible at mode {failed} (of {k}); mode 0 is the scene's initial state.");
+    let at = if transition {
+        format!(
+            " The transition from mode {} to mode {failed} fails: ",
+            failed.saturating_sub(1)
+        )
+    } else {
+        format!(" Mode {failed} fails: ")
+    };
+    feedback.push_str(&at);
+    feedback.push_str(&cause.text);
+    Report {
+        feasible: false,
+        modes: k,
+        prefix: lo,
+        failed_mode: Some(failed),
+        failed_transition: transition,
+        cause: Some(cause),
+        feedback,
+        knots: best_feasible
+            .as_ref()
+            .map(|a| knots_out(scene, a))
+            .unwrap_or_default(),
+        iterations,
+        solves,
+        solve_time: t0.elapsed().as_secs_f64(),
+    }
+}
+
+fn knots_out(scene: &Scene, a: &Attempt) -> Vec<KnotOut> {
+    let movables: Vec<usize> = (0..scene.objects.len())
+        .filter(|&o| scene.objects[o].is_movable())
+        .collect();
+    a.layout
+        .knots
+        .iter()
+        .enumerate()
+        .map(|(i, kn)| KnotOut {
+            mode: kn.mode,
+            switch: kn.kind == KnotKind::Switch,
+            q: a.state.q[i].clone(),
+            objects: movables
+                .iter()
+                .enumerate()
+                .map(|(s, &o)| (scene.objects[o].name.clone(), a.state.obj[i][s]))
+                .collect(),
+        })
+        .collect()
+}
+
+/// The worst violated row at the failing mode (its switch or interior knot), else anywhere.
+fn cause_of(
+    scene: &Scene,
+    model: &Model,
+    modes: &[Mode],
+    a: &Attempt,
+    failed: usize,
+) -> (Cause, bool) {
+    let in_mode = |r: &&Row| a.layout.knots[r.label.knot].mode == failed;
+    let worst = |it: &mut dyn Iterator<Item = &Row>| {
+        it.filter(|r| r.violation() > 0.0)
+            .max_by(|x, y| x.violation().total_cmp(&y.violation()))
+            .cloned()
+    };
+    let row = worst(&mut a.rows.iter().filter(in_mode)).or_else(|| worst(&mut a.rows.iter()));
+    let Some(row) = row else {
+        let text = "the solver could not bring the constraints within tolerance".to_string();
+        return (
+            Cause {
+                channel: None,
+                feature: None,
+                constraint: "numerical".into(),
+                bodies: None,
+                amount: 0.0,
+                at_limits: vec![],
+                text,
+            },
+            false,
+        );
+    };
+    let knot = &a.layout.knots[row.label.knot];
+    let transition = knot.kind == KnotKind::Switch;
+    let channel = row.label.channel.map(|c| scene.channels[c].name.clone());
+    let feature = row.label.env_id.map(|e| scene.describe_env(e));
+    let amount = row.violation();
+    let q = &a.state.q[row.label.knot];
+    let at_limits: Vec<String> = (0..model.njoints())
+        .filter(|&j| {
+            let x = q[model.idx_q(j)];
+            x <= model.lower[j] + 1e-4 || x >= model.upper[j] - 1e-4
+        })
+        .map(|j| model.joint_names[j].clone())
+        .collect();
+    let ch = channel.clone().unwrap_or_default();
+    let feat = feature.clone().unwrap_or_default();
+    let (constraint, mut text, bodies) = match &row.label.what {
+        What::Reach => {
+            let mut t = format!("{ch} cannot reach {feat}: {amount:.3} m short (reach)");
+            if let (Some(c), Some(e)) = (row.label.channel, row.label.env_id)
+                && scene.channels[c].kind == ChannelKind::Sole
+                && let Some(step) = step_height(scene, modes, failed, c, e)
+                && step > 0.2
+            {
+                t = format!(
+                    "{ch} cannot reach {feat}: {amount:.3} m short (a {step:.2} m step up)"
+                );
+            }
+            ("reach", t, None)
+        }
+        What::Orientation => (
+            "orientation",
+            format!(
+                "{ch} cannot lie flat against {feat}: off by {:.0} degrees",
+                amount.clamp(0.0, 1.0).asin().to_degrees()
+            ),
+            None,
+        ),
+        What::Heading => (
+            "heading",
+            format!("{ch} cannot keep its heading on {feat}"),
+            None,
+        ),
+        What::Inside => (
+            "inside",
+            format!("{ch} does not fit inside {feat}: {amount:.3} m over its edge"),
+            None,
+        ),
+        What::Rest => (
+            "rest",
+            format!("{ch} cannot be set down on {feat}: {amount:.3} m away"),
+            None,
+        ),
+        What::RestInside => (
+            "rest",
+            format!("{ch} does not fit on {feat}: {amount:.3} m over its edge"),
+            None,
+        ),
+        What::Collision(x, y) => (
+            "collision",
+            format!("{x} collides with {y} ({amount:.3} m too close)"),
+            Some((x.clone(), y.clone())),
+        ),
+        What::Start => (
+            "start",
+            "the scene's start state cannot be held".to_string(),
+            None,
+        ),
+    };
+    if !at_limits.is_empty() {
+        let shown: Vec<&str> = at_limits.iter().take(3).map(String::as_str).collect();
+        text.push_str(&format!("; at the joint limit: {}", shown.join(", ")));
+    }
+    text.push('.');
+    (
+        Cause {
+            channel,
+            feature,
+            constraint: constraint.into(),
+            bodies,
+            amount,
+            at_limits,
+            text,
+        },
+        transition,
+    )
+}
+
+/// Height of feature `env_id`'s top above the other sole's support in mode `k`.
+fn step_height(
+    scene: &Scene,
+    modes: &[Mode],
+    k: usize,
+    channel: usize,
+    env_id: u32,
+) -> Option<f64> {
+    let other = if channel == scenes::scene::LEFT_SOLE {
+        scenes::scene::RIGHT_SOLE
+    } else {
+        scenes::scene::LEFT_SOLE
+    };
+    let target = scene.objects[scene.feature(env_id)?.object].top_z();
+    let from = modes[..=k]
+        .iter()
+        .rev()
+        .find_map(|m| m.values[other].env_id())?;
+    Some(target - scene.objects[scene.feature(from)?.object].top_z())
+}

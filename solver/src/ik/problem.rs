@@ -1,0 +1,1143 @@
+//! The joint multiple-shooting problem over a plan prefix: decision variables, the state they
+//! act on, and the linearised constraint rows and cost terms at a state.
+//!
+//! Variables: per knot the robot tangent (35 for the G1) and a planar pose increment
+//! (x, y, z, yaw) of every movable object (objects stay upright); per phase the contact's
+//! location in its target frame (+ yaw for soles) or a resting object's place on its support.
+
+use nalgebra::{Matrix3xX, Matrix6xX};
+use robots::spatial::{Mat3, Se3, Vec3};
+use robots::{Data, Jacobians, Model};
+use scenes::scene::ChannelKind;
+use scenes::{ContactValue, Scene};
+
+use super::plan::{Layout, Phase};
+use crate::collision::{Collidable, proximity};
+
+/// Gap between a resting object and its support (the scenes' 5 mm).
+pub const REST_GAP: f64 = scenes::scene::REST_GAP;
+
+/// What a constraint row asks for; feedback is written from it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum What {
+    /// A contact frame reaches its phase location.
+    Reach,
+    /// A contact's normal opposes the face's.
+    Orientation,
+    /// A contact (sole corners or palm point) lies inside its face.
+    Inside,
+    /// A sole keeps its phase's heading.
+    Heading,
+    /// A resting object sits on its support.
+    Rest,
+    /// A resting object's footprint lies inside its support face.
+    RestInside,
+    /// Two bodies keep apart (names of both).
+    Collision(String, String),
+    /// The start state of the scene.
+    Start,
+}
+
+/// Where a row comes from.
+#[derive(Clone, Debug)]
+pub struct Label {
+    /// Knot index.
+    pub knot: usize,
+    /// The channel concerned, if any.
+    pub channel: Option<usize>,
+    /// The feature concerned, if any.
+    pub env_id: Option<u32>,
+    /// The constraint.
+    pub what: What,
+}
+
+/// One linearised constraint: `value + jac·δ = 0` (equality) or `≥ 0` (inequality).
+#[derive(Clone, Debug)]
+pub struct Row {
+    /// Value at the current state.
+    pub value: f64,
+    /// Sparse gradient.
+    pub jac: Vec<(usize, f64)>,
+    /// Equality or inequality.
+    pub eq: bool,
+    /// Origin, for feedback.
+    pub label: Label,
+}
+
+impl Row {
+    /// The violation at the current state (0 when satisfied).
+    pub fn violation(&self) -> f64 {
+        if self.eq {
+            self.value.abs()
+        } else {
+            (-self.value).max(0.0)
+        }
+    }
+}
+
+/// A cost term `½ w (value + jac·δ)²`.
+#[derive(Clone, Debug)]
+pub struct Square {
+    /// Residual at the current state.
+    pub value: f64,
+    /// Sparse gradient.
+    pub jac: Vec<(usize, f64)>,
+    /// Weight.
+    pub weight: f64,
+}
+
+/// Weights and margins of the problem.
+#[derive(Clone, Debug)]
+pub struct Weights {
+    /// Smoothness between consecutive knots (per m² / rad²).
+    pub smooth: f64,
+    /// Joint posture towards the nominal one.
+    pub posture: f64,
+    /// Pelvis upright.
+    pub upright: f64,
+    /// Robot–scene clearance, m.
+    pub clearance: f64,
+    /// Self-collision clearance, m.
+    pub self_clearance: f64,
+    /// Distance below which collision pairs become rows, m.
+    pub activation: f64,
+    /// Margin of contact points inside their faces, m.
+    pub inside_margin: f64,
+}
+
+impl Default for Weights {
+    fn default() -> Self {
+        Weights {
+            smooth: 0.5,
+            posture: 0.05,
+            upright: 0.2,
+            clearance: 0.005,
+            self_clearance: 0.0,
+            activation: 0.08,
+            inside_margin: 0.01,
+        }
+    }
+}
+
+/// A face in the frame of what holds it: the world for fixed objects, the object for movable ones.
+#[derive(Clone, Copy, Debug)]
+pub struct FaceRef {
+    /// Scene object index.
+    pub object: usize,
+    /// Movable slot of the object, `None` when fixed.
+    pub slot: Option<usize>,
+    /// Centre in the holder frame.
+    pub center: Vec3,
+    /// Outward normal, holder frame.
+    pub normal: Vec3,
+    /// First in-plane axis.
+    pub u: Vec3,
+    /// Second in-plane axis.
+    pub v: Vec3,
+    /// Half-lengths along u, v.
+    pub half: [f64; 2],
+}
+
+fn v3(a: [f64; 3]) -> Vec3 {
+    Vec3::new(a[0], a[1], a[2])
+}
+
+/// Rotation about z.
+pub fn rot_z(psi: f64) -> Mat3 {
+    let (s, c) = psi.sin_cos();
+    Mat3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+}
+
+/// Pose of an upright object `(x, y, z, yaw)`.
+pub fn object_pose(p: &[f64; 4]) -> Se3 {
+    Se3::new(rot_z(p[3]), Vec3::new(p[0], p[1], p[2]))
+}
+
+/// The decision-variable map.
+#[derive(Clone, Debug)]
+pub struct Vars {
+    /// Variables per knot.
+    pub stride: usize,
+    /// Robot tangent size.
+    pub nv: usize,
+    /// Number of knots.
+    pub knots: usize,
+    /// Offset of each phase's variables.
+    pub phase_offset: Vec<usize>,
+    /// Size of each phase's variables.
+    pub phase_size: Vec<usize>,
+    /// Total.
+    pub n: usize,
+}
+
+impl Vars {
+    /// Index of robot tangent `j` at knot `k`.
+    pub fn robot(&self, k: usize, j: usize) -> usize {
+        k * self.stride + j
+    }
+
+    /// Index of pose component `d` of movable slot `s` at knot `k`.
+    pub fn object(&self, k: usize, s: usize, d: usize) -> usize {
+        k * self.stride + self.nv + 4 * s + d
+    }
+
+    /// Index of variable `d` of phase `p`.
+    pub fn phase(&self, p: usize, d: usize) -> usize {
+        self.phase_offset[p] + d
+    }
+}
+
+/// The iterate: robot configurations, object poses per knot, phase variables.
+#[derive(Clone, Debug)]
+pub struct State {
+    /// Robot configuration per knot.
+    pub q: Vec<Vec<f64>>,
+    /// Pose (x, y, z, yaw) of each movable object per knot.
+    pub obj: Vec<Vec<[f64; 4]>>,
+    /// Phase variables.
+    pub phase: Vec<Vec<f64>>,
+}
+
+/// Everything fixed while solving one prefix.
+pub struct Problem<'a> {
+    /// The scene.
+    pub scene: &'a Scene,
+    /// The robot.
+    pub model: &'a Model,
+    /// Knots and phases.
+    pub layout: Layout,
+    /// Variable map.
+    pub vars: Vars,
+    /// Scene object index of each movable slot.
+    pub movables: Vec<usize>,
+    /// Movable slot of each scene object.
+    pub slot_of: Vec<Option<usize>>,
+    /// Weights and margins.
+    pub weights: Weights,
+    robot_shapes: Vec<Collidable>,
+    object_shapes: Vec<Collidable>,
+    contact_of_channel: Vec<Option<usize>>,
+}
+
+/// Per-knot kinematics workspace.
+struct KnotKin {
+    data: Data,
+    jac: Jacobians,
+    j6: Matrix6xX<f64>,
+    j3a: Matrix3xX<f64>,
+    j3b: Matrix3xX<f64>,
+}
+
+impl<'a> Problem<'a> {
+    /// Sets up the problem for the plan prefix whose layout is given.
+    pub fn new(scene: &'a Scene, model: &'a Model, layout: Layout, weights: Weights) -> Self {
+        let movables: Vec<usize> = (0..scene.objects.len())
+            .filter(|&o| scene.objects[o].is_movable())
+            .collect();
+        let mut slot_of = vec![None; scene.objects.len()];
+        for (s, &o) in movables.iter().enumerate() {
+            slot_of[o] = Some(s);
+        }
+        let nv = model.nv;
+        let stride = nv + 4 * movables.len();
+        let mut phase_offset = Vec::new();
+        let mut phase_size = Vec::new();
+        let mut n = stride * layout.knots.len();
+        for ph in &layout.phases {
+            let size = match scene.channels[ph.channel].kind {
+                ChannelKind::Sole => 4,
+                ChannelKind::Ee => 3,
+                ChannelKind::Object(_) => 3,
+            };
+            phase_offset.push(n);
+            phase_size.push(size);
+            n += size;
+        }
+        let robot_shapes = model
+            .colliders
+            .iter()
+            .map(|c| Collidable::from_robot(&c.shape))
+            .collect();
+        let object_shapes = scene
+            .objects
+            .iter()
+            .map(|o| {
+                let h = o.shape.half_extents();
+                // A floor is a slab 10 cm thick under its top.
+                Collidable::cuboid(Vec3::new(h[0], h[1], if h[2] > 0.0 { h[2] } else { 0.05 }))
+            })
+            .collect();
+        let contact_of_channel = scene
+            .channels
+            .iter()
+            .map(|c| model.contacts.iter().position(|f| f.channel == c.name))
+            .collect();
+        Problem {
+            scene,
+            model,
+            vars: Vars {
+                stride,
+                nv,
+                knots: layout.knots.len(),
+                phase_offset,
+                phase_size,
+                n,
+            },
+            layout,
+            movables,
+            slot_of,
+            weights,
+            robot_shapes,
+            object_shapes,
+            contact_of_channel,
+        }
+    }
+
+    /// The contact frame serving a robot channel.
+    pub fn contact_frame(&self, channel: usize) -> Option<&robots::model::ContactFrame> {
+        self.contact_of_channel[channel].map(|i| &self.model.contacts[i])
+    }
+
+    /// The face of feature `env_id` in its holder's frame.
+    pub fn face(&self, env_id: u32) -> Option<FaceRef> {
+        let f = self.scene.feature(env_id)?;
+        let o = &self.scene.objects[f.object];
+        let r = o.rect(f.face);
+        let slot = self.slot_of[f.object];
+        let center = match slot {
+            Some(_) => v3(r.center) - v3(o.xyz),
+            None => v3(r.center),
+        };
+        Some(FaceRef {
+            object: f.object,
+            slot,
+            center,
+            normal: v3(r.normal),
+            u: v3(r.u),
+            v: v3(r.v),
+            half: r.half,
+        })
+    }
+
+    /// World pose of a face's holder at knot `k`.
+    pub fn holder_pose(&self, state: &State, k: usize, face: &FaceRef) -> Se3 {
+        match face.slot {
+            Some(s) => object_pose(&state.obj[k][s]),
+            None => Se3::IDENTITY,
+        }
+    }
+
+    /// World pose of scene object `o` at knot `k`.
+    pub fn scene_object_pose(&self, state: &State, k: usize, o: usize) -> Se3 {
+        let obj = &self.scene.objects[o];
+        match self.slot_of[o] {
+            Some(s) => object_pose(&state.obj[k][s]),
+            None => {
+                let c = v3(obj.xyz);
+                match obj.shape {
+                    scenes::geometry::Shape::Floor { .. } => {
+                        Se3::new(Mat3::identity(), c - Vec3::new(0.0, 0.0, 0.05))
+                    }
+                    scenes::geometry::Shape::Box { .. } => Se3::new(Mat3::identity(), c),
+                }
+            }
+        }
+    }
+
+    /// Constraint rows and cost terms at `state`.
+    pub fn linearize(&self, state: &State) -> (Vec<Row>, Vec<Square>) {
+        let mut rows = Vec::new();
+        let mut costs = Vec::new();
+        let mut kin = KnotKin {
+            data: Data::new(self.model),
+            jac: Jacobians::new(self.model),
+            j6: Matrix6xX::zeros(self.model.nv),
+            j3a: Matrix3xX::zeros(self.model.nv),
+            j3b: Matrix3xX::zeros(self.model.nv),
+        };
+        for k in 0..self.vars.knots {
+            robots::forward_kinematics(self.model, &mut kin.data, &state.q[k]);
+            robots::compute_joint_jacobians(self.model, &kin.data, &mut kin.jac);
+            self.contact_rows(state, k, &mut kin, &mut rows);
+            self.object_rows(state, k, &mut rows);
+            self.collision_rows(state, k, &mut kin, &mut rows);
+            self.knot_costs(state, k, &kin, &mut costs);
+        }
+        self.start_rows(state, &mut rows);
+        self.phase_rows(state, &mut rows);
+        (rows, costs)
+    }
+
+    fn contact_rows(&self, state: &State, k: usize, kin: &mut KnotKin, rows: &mut Vec<Row>) {
+        let nv = self.model.nv;
+        for (c, ch) in self.scene.channels.iter().enumerate() {
+            let ContactValue::Env { env_id } = self.layout.knots[k].values[c] else {
+                continue;
+            };
+            let (Some(p), Some(frame), Some(face)) = (
+                self.layout.knot_phase[k][c],
+                self.contact_frame(c),
+                self.face(env_id),
+            ) else {
+                continue;
+            };
+            let sole = ch.kind == ChannelKind::Sole;
+            let pose = frame.world_pose(&kin.data.body_pose[frame.body]);
+            robots::pose_jacobian(
+                self.model,
+                &kin.jac,
+                frame.body,
+                &pose,
+                robots::ReferenceFrame::LocalWorldAligned,
+                &mut kin.j6,
+            );
+            let holder = self.holder_pose(state, k, &face);
+            let ph = &state.phase[p];
+            let local = Vec3::new(ph[0], ph[1], ph[2]);
+            let target = holder.act_point(&local);
+            let label = |what: What| Label {
+                knot: k,
+                channel: Some(c),
+                env_id: Some(env_id),
+                what,
+            };
+            // Position: contact point − holder · P = 0.
+            for r in 0..3 {
+                let mut jac = Vec::with_capacity(nv + 7);
+                for j in 0..nv {
+                    let x = kin.j6[(r, j)];
+                    if x != 0.0 {
+                        jac.push((self.vars.robot(k, j), x));
+                    }
+                }
+                if let Some(s) = face.slot {
+                    jac.push((self.vars.object(k, s, r), -1.0));
+                    // d(Rz(ψ) P)/dψ = ez × (R P).
+                    let d = Vec3::z().cross(&(holder.rot * local));
+                    jac.push((self.vars.object(k, s, 3), -d[r]));
+                }
+                for d in 0..3 {
+                    jac.push((self.vars.phase(p, d), -holder.rot[(r, d)]));
+                }
+                rows.push(Row {
+                    value: pose.trans[r] - target[r],
+                    jac,
+                    eq: true,
+                    label: label(What::Reach),
+                });
+            }
+            // Orientation: the contact normal is perpendicular to both face axes.
+            let n_c = pose.rot.column(2).into_owned();
+            let world = |a: &Vec3| holder.rot * a;
+            for axis in [face.u, face.v] {
+                let a = world(&axis);
+                let g = n_c.cross(&a);
+                let mut jac = self.angular_row(k, &kin.j6, &g);
+                if let Some(s) = face.slot {
+                    jac.push((self.vars.object(k, s, 3), n_c.dot(&Vec3::z().cross(&a))));
+                }
+                rows.push(Row {
+                    value: n_c.dot(&a),
+                    jac,
+                    eq: true,
+                    label: label(What::Orientation),
+                });
+            }
+            // ... and points against the face (not out of it): n_c · n_face ≤ -0.5.
+            let nf = world(&face.normal);
+            let g = n_c.cross(&nf);
+            let mut jac: Vec<(usize, f64)> = self
+                .angular_row(k, &kin.j6, &g)
+                .into_iter()
+                .map(|(i, x)| (i, -x))
+                .collect();
+            if let Some(s) = face.slot {
+                jac.push((self.vars.object(k, s, 3), -n_c.dot(&Vec3::z().cross(&nf))));
+            }
+            rows.push(Row {
+                value: -0.5 - n_c.dot(&nf),
+                jac,
+                eq: false,
+                label: label(What::Orientation),
+            });
+            if sole {
+                // Heading: sole tangent ⟂ face-frame direction at ψ + 90°.
+                let psi = ph[3];
+                let (s, co) = psi.sin_cos();
+                let t_c = pose.rot.column(0).into_owned();
+                let e = world(&(face.u * -s + face.v * co));
+                let d_e = world(&(face.u * -co - face.v * s));
+                let mut jac = self.angular_row(k, &kin.j6, &t_c.cross(&e));
+                jac.push((self.vars.phase(p, 3), t_c.dot(&d_e)));
+                if let Some(sl) = face.slot {
+                    jac.push((self.vars.object(k, sl, 3), t_c.dot(&Vec3::z().cross(&e))));
+                }
+                rows.push(Row {
+                    value: t_c.dot(&e),
+                    jac,
+                    eq: true,
+                    label: label(What::Heading),
+                });
+            }
+        }
+    }
+
+    /// Gradient row of `g · ω` over the robot tangent at knot `k` (ω = angular rows of `j6`).
+    fn angular_row(&self, k: usize, j6: &Matrix6xX<f64>, g: &Vec3) -> Vec<(usize, f64)> {
+        let mut jac = Vec::new();
+        for j in 0..self.model.nv {
+            let x = g.x * j6[(3, j)] + g.y * j6[(4, j)] + g.z * j6[(5, j)];
+            if x != 0.0 {
+                jac.push((self.vars.robot(k, j), x));
+            }
+        }
+        jac
+    }
+
+    fn object_rows(&self, state: &State, k: usize, rows: &mut Vec<Row>) {
+        for (c, ch) in self.scene.channels.iter().enumerate() {
+            let ChannelKind::Object(o) = ch.kind else {
+                continue;
+            };
+            let ContactValue::Object { env_id, .. } = self.layout.knots[k].values[c] else {
+                continue;
+            };
+            let (Some(p), Some(s), Some(face)) = (
+                self.layout.knot_phase[k][c],
+                self.slot_of[o],
+                self.face(env_id),
+            ) else {
+                continue;
+            };
+            let holder = self.holder_pose(state, k, &face);
+            let ph = &state.phase[p];
+            let hz = self.scene.objects[o].shape.half_extents()[2];
+            let local =
+                face.center + face.u * ph[0] + face.v * ph[1] + face.normal * (hz + REST_GAP);
+            let target = holder.act_point(&local);
+            let pose = state.obj[k][s];
+            let holder_yaw = face.slot.map_or(0.0, |hs| state.obj[k][hs][3]);
+            let label = Label {
+                knot: k,
+                channel: Some(c),
+                env_id: Some(env_id),
+                what: What::Rest,
+            };
+            for r in 0..3 {
+                let mut jac = vec![(self.vars.object(k, s, r), 1.0)];
+                let du = holder.rot * face.u;
+                let dv = holder.rot * face.v;
+                jac.push((self.vars.phase(p, 0), -du[r]));
+                jac.push((self.vars.phase(p, 1), -dv[r]));
+                if let Some(hs) = face.slot {
+                    jac.push((self.vars.object(k, hs, r), -1.0));
+                    let d = Vec3::z().cross(&(holder.rot * local));
+                    jac.push((self.vars.object(k, hs, 3), -d[r]));
+                }
+                rows.push(Row {
+                    value: pose[r] - target[r],
+                    jac,
+                    eq: true,
+                    label: label.clone(),
+                });
+            }
+            let mut jac = vec![
+                (self.vars.object(k, s, 3), 1.0),
+                (self.vars.phase(p, 2), -1.0),
+            ];
+            if let Some(hs) = face.slot {
+                jac.push((self.vars.object(k, hs, 3), -1.0));
+            }
+            rows.push(Row {
+                value: pose[3] - holder_yaw - ph[2],
+                jac,
+                eq: true,
+                label,
+            });
+        }
+    }
+
+    fn collision_rows(&self, state: &State, k: usize, kin: &mut KnotKin, rows: &mut Vec<Row>) {
+        let w = &self.weights;
+        let knot = &self.layout.knots[k];
+        // Contacts excuse their own link and its parent against the touched object.
+        let mut excused: Vec<(usize, usize)> = Vec::new();
+        for (c, v) in knot.values.iter().enumerate() {
+            let ContactValue::Env { env_id } = *v else {
+                continue;
+            };
+            let (Some(frame), Some(f)) = (self.contact_frame(c), self.scene.feature(env_id)) else {
+                continue;
+            };
+            excused.push((frame.body, f.object));
+            excused.push((self.model.body_parent[frame.body], f.object));
+        }
+        let body_pose = |b: usize| kin.data.body_pose[b];
+        let obj_poses: Vec<Se3> = (0..self.scene.objects.len())
+            .map(|o| self.scene_object_pose(state, k, o))
+            .collect();
+        for (ci, col) in self.model.colliders.iter().enumerate() {
+            let pa = body_pose(col.body).compose(&col.placement);
+            for o in 0..self.scene.objects.len() {
+                if excused.contains(&(col.body, o)) {
+                    continue;
+                }
+                let Some(prox) = proximity(
+                    &self.robot_shapes[ci],
+                    &pa,
+                    &self.object_shapes[o],
+                    &obj_poses[o],
+                    w.activation,
+                ) else {
+                    continue;
+                };
+                robots::point_jacobian(self.model, &kin.jac, col.body, &prox.point_a, &mut kin.j3a);
+                let mut jac = Vec::new();
+                for j in 0..self.model.nv {
+                    let x = -(prox.normal.x * kin.j3a[(0, j)]
+                        + prox.normal.y * kin.j3a[(1, j)]
+                        + prox.normal.z * kin.j3a[(2, j)]);
+                    if x != 0.0 {
+                        jac.push((self.vars.robot(k, j), x));
+                    }
+                }
+                if let Some(s) = self.slot_of[o] {
+                    self.push_object_point(
+                        &mut jac,
+                        k,
+                        s,
+                        &obj_poses[o],
+                        &prox.point_b,
+                        &prox.normal,
+                        1.0,
+                    );
+                }
+                let what = What::Collision(col.name.clone(), self.scene.objects[o].name.clone());
+                rows.push(Row {
+                    value: prox.distance - w.clearance,
+                    jac,
+                    eq: false,
+                    label: Label {
+                        knot: k,
+                        channel: None,
+                        env_id: None,
+                        what,
+                    },
+                });
+            }
+        }
+        for &(i, j) in &self.model.collision_pairs {
+            let (a, b) = (&self.model.colliders[i], &self.model.colliders[j]);
+            let pa = body_pose(a.body).compose(&a.placement);
+            let pb = body_pose(b.body).compose(&b.placement);
+            let Some(prox) = proximity(
+                &self.robot_shapes[i],
+                &pa,
+                &self.robot_shapes[j],
+                &pb,
+                w.activation,
+            ) else {
+                continue;
+            };
+            robots::point_jacobian(self.model, &kin.jac, a.body, &prox.point_a, &mut kin.j3a);
+            robots::point_jacobian(self.model, &kin.jac, b.body, &prox.point_b, &mut kin.j3b);
+            let n = prox.normal;
+            let mut jac = Vec::new();
+            for t in 0..self.model.nv {
+                let x = (0..3)
+                    .map(|r| n[r] * (kin.j3b[(r, t)] - kin.j3a[(r, t)]))
+                    .sum::<f64>();
+                if x != 0.0 {
+                    jac.push((self.vars.robot(k, t), x));
+                }
+            }
+            let what = What::Collision(a.name.clone(), b.name.clone());
+            rows.push(Row {
+                value: prox.distance - w.self_clearance,
+                jac,
+                eq: false,
+                label: Label {
+                    knot: k,
+                    channel: None,
+                    env_id: None,
+                    what,
+                },
+            });
+        }
+        // Objects against the scene, except their support and what rests on them.
+        let supports: Vec<(usize, usize)> = self
+            .scene
+            .channels
+            .iter()
+            .enumerate()
+            .filter_map(|(c, ch)| match (ch.kind, knot.values[c]) {
+                (ChannelKind::Object(o), ContactValue::Object { env_id, .. }) => {
+                    self.scene.feature(env_id).map(|f| (o, f.object))
+                }
+                _ => None,
+            })
+            .collect();
+        for (s, &o) in self.movables.iter().enumerate() {
+            for other in 0..self.scene.objects.len() {
+                if other == o || supports.contains(&(o, other)) || supports.contains(&(other, o)) {
+                    continue;
+                }
+                // Each movable pair once.
+                if self.slot_of[other].is_some_and(|t| t < s) {
+                    continue;
+                }
+                let Some(prox) = proximity(
+                    &self.object_shapes[o],
+                    &obj_poses[o],
+                    &self.object_shapes[other],
+                    &obj_poses[other],
+                    w.activation,
+                ) else {
+                    continue;
+                };
+                let mut jac = Vec::new();
+                self.push_object_point(
+                    &mut jac,
+                    k,
+                    s,
+                    &obj_poses[o],
+                    &prox.point_a,
+                    &prox.normal,
+                    -1.0,
+                );
+                if let Some(t) = self.slot_of[other] {
+                    self.push_object_point(
+                        &mut jac,
+                        k,
+                        t,
+                        &obj_poses[other],
+                        &prox.point_b,
+                        &prox.normal,
+                        1.0,
+                    );
+                }
+                let what = What::Collision(
+                    self.scene.objects[o].name.clone(),
+                    self.scene.objects[other].name.clone(),
+                );
+                rows.push(Row {
+                    value: prox.distance - w.clearance,
+                    jac,
+                    eq: false,
+                    label: Label {
+                        knot: k,
+                        channel: None,
+                        env_id: None,
+                        what,
+                    },
+                });
+            }
+        }
+    }
+
+    /// Adds `sign · n · ∂p/∂(object pose)` for a point `p` fixed on movable slot `s`.
+    #[allow(clippy::too_many_arguments)]
+    fn push_object_point(
+        &self,
+        jac: &mut Vec<(usize, f64)>,
+        k: usize,
+        s: usize,
+        pose: &Se3,
+        p: &Vec3,
+        n: &Vec3,
+        sign: f64,
+    ) {
+        for r in 0..3 {
+            jac.push((self.vars.object(k, s, r), sign * n[r]));
+        }
+        let d = Vec3::z().cross(&(p - pose.trans));
+        jac.push((self.vars.object(k, s, 3), sign * n.dot(&d)));
+    }
+
+    fn knot_costs(&self, state: &State, k: usize, kin: &KnotKin, costs: &mut Vec<Square>) {
+        let w = &self.weights;
+        let m = self.model;
+        let q = &state.q[k];
+        for j in 0..m.njoints() {
+            costs.push(Square {
+                value: q[m.idx_q(j)] - m.nominal[j],
+                jac: vec![(self.vars.robot(k, m.idx_v(j)), 1.0)],
+                weight: w.posture,
+            });
+        }
+        // Upright pelvis: the horizontal components of its z axis.
+        let base = &kin.data.body_pose[robots::model::BASE_BODY];
+        let z = base.rot.column(2).into_owned();
+        for r in 0..2 {
+            let jac = (0..3)
+                .map(|a| {
+                    (
+                        self.vars.robot(k, 3 + a),
+                        (base.rot.column(a).into_owned().cross(&z))[r],
+                    )
+                })
+                .collect();
+            costs.push(Square {
+                value: z[r],
+                jac,
+                weight: w.upright,
+            });
+        }
+        if k + 1 < self.vars.knots {
+            let mut diff = vec![0.0; m.nv];
+            robots::config::difference(m, &state.q[k], &state.q[k + 1], &mut diff);
+            // Base position in world axes (exact first order: dp = R dv); the rotation and the
+            // joints through the tangent difference (exact for joints, first order for rotation).
+            let (qa, qb) = (&state.q[k], &state.q[k + 1]);
+            let ra = robots::spatial::quat_wxyz_to_matrix(qa[3], qa[4], qa[5], qa[6]);
+            let rb = robots::spatial::quat_wxyz_to_matrix(qb[3], qb[4], qb[5], qb[6]);
+            for r in 0..3 {
+                let mut jac: Vec<(usize, f64)> = (0..3)
+                    .map(|a| (self.vars.robot(k + 1, a), rb[(r, a)]))
+                    .collect();
+                jac.extend((0..3).map(|a| (self.vars.robot(k, a), -ra[(r, a)])));
+                costs.push(Square {
+                    value: qb[r] - qa[r],
+                    jac,
+                    weight: w.smooth,
+                });
+            }
+            // Rotation: chordal distance between the axes (exact derivatives: d(Re) = ω × Re).
+            for a in 0..3 {
+                let (ca, cb) = (ra.column(a).into_owned(), rb.column(a).into_owned());
+                for r in 0..3 {
+                    let mut jac: Vec<(usize, f64)> = (0..3)
+                        .map(|b| {
+                            (
+                                self.vars.robot(k + 1, 3 + b),
+                                rb.column(b).into_owned().cross(&cb)[r],
+                            )
+                        })
+                        .collect();
+                    jac.extend((0..3).map(|b| {
+                        (
+                            self.vars.robot(k, 3 + b),
+                            -ra.column(b).into_owned().cross(&ca)[r],
+                        )
+                    }));
+                    costs.push(Square {
+                        value: cb[r] - ca[r],
+                        jac,
+                        weight: 0.5 * w.smooth,
+                    });
+                }
+            }
+            for (j, d) in diff.iter().enumerate().skip(6) {
+                costs.push(Square {
+                    value: *d,
+                    jac: vec![
+                        (self.vars.robot(k + 1, j), 1.0),
+                        (self.vars.robot(k, j), -1.0),
+                    ],
+                    weight: w.smooth,
+                });
+            }
+            for s in 0..self.movables.len() {
+                for d in 0..4 {
+                    let value = state.obj[k + 1][s][d] - state.obj[k][s][d];
+                    costs.push(Square {
+                        value,
+                        jac: vec![
+                            (self.vars.object(k + 1, s, d), 1.0),
+                            (self.vars.object(k, s, d), -1.0),
+                        ],
+                        weight: w.smooth,
+                    });
+                }
+            }
+        }
+    }
+
+    /// The scene's start: the base where the scene puts it at knot 0, and resting objects where
+    /// the scene puts them.
+    fn start_rows(&self, state: &State, rows: &mut Vec<Row>) {
+        let start = &self.scene.robot;
+        let q = &state.q[0];
+        let label = || Label {
+            knot: 0,
+            channel: None,
+            env_id: None,
+            what: What::Start,
+        };
+        for r in 0..2 {
+            // d(base position) = R δv_lin.
+            let rot = robots::spatial::quat_wxyz_to_matrix(q[3], q[4], q[5], q[6]);
+            let jac = (0..3)
+                .map(|a| (self.vars.robot(0, a), rot[(r, a)]))
+                .collect();
+            rows.push(Row {
+                value: q[r] - start.base_xyz[r],
+                jac,
+                eq: true,
+                label: label(),
+            });
+        }
+        let rot = robots::spatial::quat_wxyz_to_matrix(q[3], q[4], q[5], q[6]);
+        let x = rot.column(0).into_owned();
+        let side = Vec3::new(-start.base_yaw.sin(), start.base_yaw.cos(), 0.0);
+        let jac = (0..3)
+            .map(|a| {
+                (
+                    self.vars.robot(0, 3 + a),
+                    side.dot(&rot.column(a).into_owned().cross(&x)),
+                )
+            })
+            .collect();
+        rows.push(Row {
+            value: x.dot(&side),
+            jac,
+            eq: true,
+            label: label(),
+        });
+        for (c, ch) in self.scene.channels.iter().enumerate() {
+            let ChannelKind::Object(o) = ch.kind else {
+                continue;
+            };
+            let Some(p) = self.layout.knot_phase[0][c] else {
+                continue;
+            };
+            let Some(face) = self.layout.knots[0].values[c]
+                .env_id()
+                .and_then(|e| self.face(e))
+            else {
+                continue;
+            };
+            let obj = &self.scene.objects[o];
+            let off = v3(obj.xyz) - face.center;
+            let want = [off.dot(&face.u), off.dot(&face.v), 0.0];
+            for (d, w) in want.iter().enumerate() {
+                rows.push(Row {
+                    value: state.phase[p][d] - w,
+                    jac: vec![(self.vars.phase(p, d), 1.0)],
+                    eq: true,
+                    label: label(),
+                });
+            }
+        }
+    }
+
+    /// Rows on phase variables alone: on the face plane and inside the face.
+    fn phase_rows(&self, state: &State, rows: &mut Vec<Row>) {
+        let margin = self.weights.inside_margin;
+        for (p, ph) in self.layout.phases.iter().enumerate() {
+            let Some(env_id) = ph.value.env_id() else {
+                continue;
+            };
+            let Some(face) = self.face(env_id) else {
+                continue;
+            };
+            let knot = ph.knots[0];
+            let label = |what: What| Label {
+                knot,
+                channel: Some(ph.channel),
+                env_id: Some(env_id),
+                what,
+            };
+            let x = &state.phase[p];
+            match self.scene.channels[ph.channel].kind {
+                ChannelKind::Sole | ChannelKind::Ee => {
+                    let local = Vec3::new(x[0], x[1], x[2]);
+                    let rel = local - face.center;
+                    let n = face.normal;
+                    rows.push(Row {
+                        value: rel.dot(&n),
+                        jac: (0..3).map(|d| (self.vars.phase(p, d), n[d])).collect(),
+                        eq: true,
+                        label: label(What::Reach),
+                    });
+                    let corners: Vec<(f64, f64)> = match (
+                        self.scene.channels[ph.channel].kind,
+                        self.contact_frame(ph.channel),
+                    ) {
+                        (ChannelKind::Sole, Some(f)) => {
+                            let [a, b] = f.half_extents;
+                            vec![(-a, -b), (-a, b), (a, -b), (a, b)]
+                        }
+                        _ => vec![(0.0, 0.0)],
+                    };
+                    let psi = if x.len() > 3 { x[3] } else { 0.0 };
+                    let (s, c) = psi.sin_cos();
+                    for (ca, cb) in corners {
+                        // Corner in face coordinates: P + ca·d(ψ) + cb·e(ψ), d = (c, s), e = (-s, c).
+                        let cu = rel.dot(&face.u) + ca * c - cb * s;
+                        let cv = rel.dot(&face.v) + ca * s + cb * c;
+                        let dcu = -ca * s - cb * c;
+                        let dcv = ca * c - cb * s;
+                        for (axis, val, dpsi, half) in [
+                            (face.u, cu, dcu, face.half[0]),
+                            (face.v, cv, dcv, face.half[1]),
+                        ] {
+                            for sign in [1.0, -1.0] {
+                                let mut jac: Vec<(usize, f64)> = (0..3)
+                                    .map(|d| (self.vars.phase(p, d), -sign * axis[d]))
+                                    .collect();
+                                if x.len() > 3 {
+                                    jac.push((self.vars.phase(p, 3), -sign * dpsi));
+                                }
+                                rows.push(Row {
+                                    value: half - margin - sign * val,
+                                    jac,
+                                    eq: false,
+                                    label: label(What::Inside),
+                                });
+                            }
+                        }
+                    }
+                }
+                ChannelKind::Object(o) => {
+                    let h = self.scene.objects[o].shape.half_extents();
+                    let (s, c) = x[2].sin_cos();
+                    for (ca, cb) in [(-h[0], -h[1]), (-h[0], h[1]), (h[0], -h[1]), (h[0], h[1])] {
+                        let cu = x[0] + ca * c - cb * s;
+                        let cv = x[1] + ca * s + cb * c;
+                        let dcu = -ca * s - cb * c;
+                        let dcv = ca * c - cb * s;
+                        for (d, val, dpsi, half) in
+                            [(0, cu, dcu, face.half[0]), (1, cv, dcv, face.half[1])]
+                        {
+                            for sign in [1.0, -1.0] {
+                                let jac = vec![
+                                    (self.vars.phase(p, d), -sign),
+                                    (self.vars.phase(p, 2), -sign * dpsi),
+                                ];
+                                rows.push(Row {
+                                    value: half - sign * val,
+                                    jac,
+                                    eq: false,
+                                    label: label(What::RestInside),
+                                });
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Applies a step: robot tangents through `integrate`, the rest additively.
+    pub fn step(&self, state: &State, delta: &[f64], scale: f64) -> State {
+        let mut next = state.clone();
+        let nv = self.model.nv;
+        let mut v = vec![0.0; nv];
+        for k in 0..self.vars.knots {
+            for (j, vj) in v.iter_mut().enumerate() {
+                *vj = scale * delta[self.vars.robot(k, j)];
+            }
+            robots::config::integrate(self.model, &state.q[k], &v, &mut next.q[k]);
+            for j in 0..self.model.njoints() {
+                let i = self.model.idx_q(j);
+                next.q[k][i] = next.q[k][i].clamp(self.model.lower[j], self.model.upper[j]);
+            }
+            for s in 0..self.movables.len() {
+                for d in 0..4 {
+                    next.obj[k][s][d] += scale * delta[self.vars.object(k, s, d)];
+                }
+            }
+        }
+        for (p, x) in next.phase.iter_mut().enumerate() {
+            for (d, xd) in x.iter_mut().enumerate() {
+                *xd += scale * delta[self.vars.phase(p, d)];
+            }
+        }
+        next
+    }
+
+    /// Phases of the layout.
+    pub fn phases(&self) -> &[Phase] {
+        &self.layout.phases
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use scenes::program::{Limits, evaluate};
+
+    /// Every row's and cost's gradient against central differences of the state update.
+    #[test]
+    fn row_gradients_match_finite_differences() {
+        let lib = scenes::SceneLibrary::builtin().expect("scenes");
+        let task = lib
+            .task(
+                &scenes::TaskId::parse("parkour_pick_place_2/default/place_box_on_table")
+                    .expect("id"),
+            )
+            .expect("task");
+        let src = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../tests/fixtures/plans/parkour_pick_place_2.py"
+        ))
+        .expect("fixture");
+        let (plan, _) = evaluate(&task.scene, &src, &Limits::default()).expect("runs");
+        let model = robots::g1::model();
+        let layout = super::super::plan::layout(&plan.modes);
+        let p = Problem::new(&task.scene, &model, layout, Weights::default());
+        let mut state = super::super::guess::warm_start(&p, &plan);
+        // Move off the symmetric warm start so that no gradient vanishes by accident.
+        let mut seed = 7u64;
+        let bump: Vec<f64> = (0..p.vars.n)
+            .map(|_| {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.05
+            })
+            .collect();
+        state = p.step(&state, &bump, 1.0);
+        let (rows, costs) = p.linearize(&state);
+        let keep = |r: &Row| !matches!(r.label.what, What::Collision(..));
+        let base: Vec<&Row> = rows.iter().filter(|r| keep(r)).collect();
+        let h = 1e-6;
+        let mut worst = (0.0f64, String::new());
+        // Every variable of a few knots and every phase variable.
+        let vars: Vec<usize> = (0..p.vars.stride)
+            .chain(6 * p.vars.stride..7 * p.vars.stride)
+            .chain(p.vars.phase_offset[0]..p.vars.n)
+            .collect();
+        let along = |jac: &[(usize, f64)], i: usize| {
+            jac.iter()
+                .filter(|(j, _)| *j == i)
+                .map(|(_, x)| x)
+                .sum::<f64>()
+        };
+        for &i in &vars {
+            let mut e = vec![0.0; p.vars.n];
+            e[i] = h;
+            let (rp, cp) = p.linearize(&p.step(&state, &e, 1.0));
+            let (rm, cm) = p.linearize(&p.step(&state, &e, -1.0));
+            let rp: Vec<&Row> = rp.iter().filter(|r| keep(r)).collect();
+            let rm: Vec<&Row> = rm.iter().filter(|r| keep(r)).collect();
+            assert_eq!((rp.len(), rm.len()), (base.len(), base.len()));
+            for (k, r) in base.iter().enumerate() {
+                let fd = (rp[k].value - rm[k].value) / (2.0 * h);
+                let an = along(&r.jac, i);
+                let err = (fd - an).abs();
+                if err > worst.0 {
+                    worst = (
+                        err,
+                        format!("row {k} {:?} var {i}: fd {fd} analytic {an}", r.label),
+                    );
+                }
+            }
+            for (k, c) in costs.iter().enumerate() {
+                let fd = (cp[k].value - cm[k].value) / (2.0 * h);
+                let an = along(&c.jac, i);
+                let err = (fd - an).abs();
+                if err > worst.0 {
+                    worst = (err, format!("cost {k} var {i}: fd {fd} analytic {an}"));
+                }
+            }
+        }
+        assert!(
+            worst.0 < 1e-5,
+            "worst gradient error {:e}: {}",
+            worst.0,
+            worst.1
+        );
+    }
+}

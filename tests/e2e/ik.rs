@@ -1,0 +1,75 @@
+//! `check --stage ik`: the kinematic check through the binary.
+
+use serde_json::Value;
+
+use crate::{PPP2, fixture, motiondisco};
+
+fn check_ik(file: &str) -> Value {
+    let p = fixture(file);
+    let out = motiondisco(&[
+        "check",
+        PPP2,
+        p.to_str().unwrap(),
+        "--stage",
+        "ik",
+        "--json",
+    ]);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("one JSON object")
+}
+
+#[test]
+fn reference_plan_is_kinematically_feasible() {
+    let v = check_ik("parkour_pick_place_2.py");
+    assert_eq!(v["band"], "ik");
+    assert_eq!(v["score"], 2.0);
+    let ik = &v["ik"];
+    assert_eq!(
+        (
+            ik["feasible"].as_bool(),
+            ik["prefix"].as_u64(),
+            ik["modes"].as_u64()
+        ),
+        (Some(true), Some(15), Some(15))
+    );
+    assert!(ik["failed_mode"].is_null() && ik["cause"].is_null());
+    assert_eq!(ik["knots"], 29);
+    assert!(v["timing_ms"]["ik"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn placing_from_the_floor_fails_at_the_place_with_its_cause() {
+    let v = check_ik("parkour_pick_place_2_from_floor.py");
+    let ik = &v["ik"];
+    assert_eq!(
+        (
+            ik["feasible"].as_bool(),
+            ik["failed_mode"].as_u64(),
+            ik["prefix"].as_u64()
+        ),
+        (Some(false), Some(9), Some(9))
+    );
+    // Score 1 + K̂/K.
+    assert!((v["score"].as_f64().unwrap() - (1.0 + 9.0 / 11.0)).abs() < 1e-12);
+    let feedback = v["feedback"].as_str().unwrap();
+    assert!(feedback.starts_with("band ik (score 1.82): IK infeasible at mode 9 (of 11); mode 0 is the scene's initial state."), "{feedback}");
+    assert_eq!(ik["cause"]["channel"], "white_box", "{}", ik["cause"]);
+    assert_eq!(ik["cause"]["feature"], "table_tall top (env_id 8)");
+    assert!(
+        feedback.contains("(mode 9 comes from append_mode at line 10)"),
+        "{feedback}"
+    );
+}
+
+#[test]
+fn stage_rules_leaves_ik_null() {
+    let p = fixture("parkour_pick_place_2.py");
+    let out = motiondisco(&["check", PPP2, p.to_str().unwrap(), "--json"]);
+    let v: Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert!(v["ik"].is_null() && v["timing_ms"]["ik"].is_null());
+}
