@@ -17,6 +17,26 @@ const PLANS: &[(&str, &str)] = &[
         "parkour_pick_place_2/default/place_box_on_table",
         "parkour_pick_place_2_from_floor.py",
     ),
+    (
+        "parkour_pick_place_1/default/box_on_platform",
+        "parkour_pick_place_1.py",
+    ),
+    (
+        "parkour_pick_place_1/default/box_on_platform",
+        "parkour_pick_place_1_from_floor.py",
+    ),
+    (
+        "climb_table_box/default/on_table_with_box",
+        "climb_table_box.py",
+    ),
+    (
+        "long_distance_pick_place/default/box_on_far_table",
+        "long_distance_pick_place.py",
+    ),
+    (
+        "long_distance_pick_place/default/box_on_far_table",
+        "long_distance_pick_place_short_walk.py",
+    ),
 ];
 
 fn main() {

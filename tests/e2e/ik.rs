@@ -73,3 +73,28 @@ fn stage_rules_leaves_ik_null() {
     let v: Value = serde_json::from_slice(&out.stdout).expect("json");
     assert!(v["ik"].is_null() && v["timing_ms"]["ik"].is_null());
 }
+
+/// climb_table_box's intent skipped: the climb without the box stops in the goal band, where
+/// the kinematic check does not run.
+#[test]
+fn climbing_without_the_box_stops_at_the_goal() {
+    let p = fixture("climb_table_box_without_box.py");
+    let out = motiondisco(&[
+        "check",
+        "climb_table_box/default/on_table_with_box",
+        p.to_str().unwrap(),
+        "--stage",
+        "ik",
+        "--json",
+    ]);
+    let v: Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["band"], "goal");
+    assert!((v["score"].as_f64().unwrap() - 2.0 / 3.0).abs() < 1e-12);
+    assert!(v["ik"].is_null());
+    assert!(
+        v["feedback"]
+            .as_str()
+            .unwrap()
+            .contains("\"box\": final entry must be (6, 2, 1)")
+    );
+}

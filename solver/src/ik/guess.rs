@@ -12,6 +12,8 @@ use super::problem::{Problem, REST_GAP, State, object_pose};
 const STAND: f64 = 0.757;
 /// Horizontal distance from the pelvis to a grasp target, m.
 const REACH: f64 = 0.36;
+/// Horizontal clearance kept between the pelvis and furniture in the guess, m.
+const PELVIS_CLEAR: f64 = 0.12;
 /// A carried object's centre ahead of the pelvis, m.
 const CARRY: f64 = 0.38;
 
@@ -113,6 +115,28 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
             b.yaw = yaw;
             b.x = t.x - REACH * yaw.cos();
             b.y = t.y - REACH * yaw.sin();
+            // Low targets: crouch (the pelvis about 0.35 m above them, not below 0.45 m over the
+            // soles).
+            b.z = b.z.min((t.z + 0.35).max(top.max(floor_top) + 0.45));
+            // Not inside furniture: back off along the approach until the pelvis clears every
+            // fixed box that reaches the body's height band.
+            for _ in 0..40 {
+                let inside = scene.objects.iter().enumerate().any(|(i, o)| {
+                    let h = o.shape.half_extents();
+                    !o.is_movable()
+                        && h[2] > 0.0
+                        && i != scene.robot.support
+                        && (b.x - o.xyz[0]).abs() < h[0] + PELVIS_CLEAR
+                        && (b.y - o.xyz[1]).abs() < h[1] + PELVIS_CLEAR
+                        && o.xyz[2] + h[2] > b.z - 0.5
+                        && o.xyz[2] - h[2] < b.z + 0.6
+                });
+                if !inside {
+                    break;
+                }
+                b.x -= 0.05 * yaw.cos();
+                b.y -= 0.05 * yaw.sin();
+            }
         }
         // Objects: carried ones ride ahead of the pelvis; placed ones land on their support.
         for (s, &o) in p.movables.iter().enumerate() {
@@ -123,11 +147,18 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
             let Some(c) = c else { continue };
             match values[c] {
                 ContactValue::Free => {
-                    let h = scene.objects[o].shape.half_extents();
+                    // Just picked up: 5 cm above where it rested. Then it rises and falls with
+                    // the pelvis (so it is not swung through a table top it sat under).
+                    let picked = k > 0 && !plan.modes[k - 1].values[c].is_free();
+                    let z = if picked {
+                        obj[s][2] + 0.05
+                    } else {
+                        obj[s][2] + (b.z - prev.z)
+                    };
                     obj[s] = [
                         b.x + CARRY * b.yaw.cos(),
                         b.y + CARRY * b.yaw.sin(),
-                        (b.z).max(top + h[2] + 0.3),
+                        z,
                         b.yaw,
                     ];
                 }
@@ -231,6 +262,41 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
         phase: Vec::new(),
     };
     state.phase = initial_phases(p, &state);
+    state
+}
+
+/// A start for `p` from the solution `prev` of a shorter prefix: its knots kept, each new knot
+/// a copy of its last one, its phases kept and the new ones read off the knots.
+pub fn extend(p: &Problem, prev: &State) -> State {
+    let nk = p.vars.knots;
+    let keep = prev.q.len().min(nk);
+    let mut q = prev.q[..keep].to_vec();
+    let mut obj = prev.obj[..keep].to_vec();
+    while q.len() < nk {
+        q.push(
+            q.last()
+                .cloned()
+                .unwrap_or_else(|| robots::config::nominal(p.model)),
+        );
+        obj.push(obj.last().cloned().unwrap_or_default());
+    }
+    let mut state = State {
+        q,
+        obj,
+        phase: Vec::new(),
+    };
+    let fresh = initial_phases(p, &state);
+    state.phase = fresh
+        .into_iter()
+        .enumerate()
+        .map(|(i, f)| {
+            prev.phase
+                .get(i)
+                .filter(|x| x.len() == f.len())
+                .cloned()
+                .unwrap_or(f)
+        })
+        .collect();
     state
 }
 

@@ -95,17 +95,12 @@ fn attempt(
     warm: Option<&State>,
 ) -> Attempt {
     let layout = plan::layout(&plan.modes[..n]);
-    let problem = Problem::new(scene, model, layout.clone(), Weights::default());
+    let mut problem = Problem::new(scene, model, layout.clone(), Weights::default());
+    problem.soft_mode = n.checked_sub(1);
     let state = match warm {
-        Some(w) => {
-            let nk = problem.vars.knots;
-            let np = problem.vars.phase_offset.len();
-            State {
-                q: w.q[..nk].to_vec(),
-                obj: w.obj[..nk].to_vec(),
-                phase: w.phase[..np].to_vec(),
-            }
-        }
+        // A solution of a shorter prefix: its knots as they are, the new knots where its last
+        // one left the robot and the objects, the new phases read off those knots.
+        Some(w) => guess::extend(&problem, w),
         None => guess::warm_start(&problem, plan),
     };
     let out = solve::solve(&problem, state, settings);
@@ -125,37 +120,67 @@ pub fn check(scene: &Scene, model: &Model, plan: &ContactPlan, settings: &Settin
     let full = attempt(scene, model, plan, k, settings, None);
     let mut iterations = full.iterations;
     let mut solves = 1;
+    let feasible = |a: &Attempt, iterations: usize, solves: usize| Report {
+        feasible: true,
+        modes: k,
+        prefix: k,
+        failed_mode: None,
+        failed_transition: false,
+        cause: None,
+        feedback: format!("The full contact sequence is kinematically feasible ({k} modes)."),
+        knots: knots_out(scene, a),
+        iterations,
+        solves,
+        solve_time: t0.elapsed().as_secs_f64(),
+    };
     if full.status == Status::Feasible {
-        return Report {
-            feasible: true,
-            modes: k,
-            prefix: k,
-            failed_mode: None,
-            failed_transition: false,
-            cause: None,
-            feedback: format!("The full contact sequence is kinematically feasible ({k} modes)."),
-            knots: knots_out(scene, &full),
-            iterations,
-            solves,
-            solve_time: t0.elapsed().as_secs_f64(),
-        };
+        return feasible(&full, iterations, solves);
     }
-    // Bisection over prefix lengths: lo feasible (0 = none known), hi infeasible.
+    // Bisection over prefix lengths: lo feasible (0 = none known), hi infeasible. The failed
+    // solve's iterate is a poor start for a probe (it traded contacts away to reduce
+    // violation), so probes start from the guess or from the feasible shorter prefix.
     let (mut lo, mut hi) = (0usize, k);
     let mut best_feasible: Option<Attempt> = None;
     let mut failing = full;
-    while hi - lo > 1 {
-        let mid = (lo + hi) / 2;
-        let a = attempt(scene, model, plan, mid, settings, Some(&failing.state));
+    loop {
+        while hi - lo > 1 {
+            let mid = (lo + hi) / 2;
+            let a = attempt(
+                scene,
+                model,
+                plan,
+                mid,
+                settings,
+                best_feasible.as_ref().map(|b| &b.state),
+            );
+            iterations += a.iterations;
+            solves += 1;
+            if a.status == Status::Feasible {
+                lo = mid;
+                best_feasible = Some(a);
+            } else {
+                hi = mid;
+                failing = a;
+            }
+        }
+        // The first infeasible prefix, once more from the feasible one just before it: a local
+        // solver can miss a solution from a cold start that continuation finds.
+        let Some(b) = best_feasible.as_ref().filter(|_| lo > 0) else {
+            break;
+        };
+        let a = attempt(scene, model, plan, hi, settings, Some(&b.state));
         iterations += a.iterations;
         solves += 1;
-        if a.status == Status::Feasible {
-            lo = mid;
-            best_feasible = Some(a);
-        } else {
-            hi = mid;
+        if a.status != Status::Feasible {
             failing = a;
+            break;
         }
+        if hi == k {
+            return feasible(&a, iterations, solves);
+        }
+        lo = hi;
+        best_feasible = Some(a);
+        hi = k;
     }
     let failed = hi - 1;
     let (cause, transition) = cause_of(scene, model, &plan.modes, &failing, failed);
@@ -218,7 +243,10 @@ fn cause_of(
     a: &Attempt,
     failed: usize,
 ) -> (Cause, bool) {
-    let in_mode = |r: &&Row| a.layout.knots[r.label.knot].mode == failed;
+    // The worst row of the failing mode (its switch or interior knot) when it is violated
+    // beyond tolerance; else the worst anywhere (the solver may push the violation elsewhere).
+    let tol = Settings::default().tol;
+    let in_mode = |r: &&Row| a.layout.knots[r.label.knot].mode == failed && r.violation() > tol;
     let worst = |it: &mut dyn Iterator<Item = &Row>| {
         it.filter(|r| r.violation() > 0.0)
             .max_by(|x, y| x.violation().total_cmp(&y.violation()))

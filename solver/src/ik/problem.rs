@@ -214,6 +214,8 @@ pub struct Problem<'a> {
     pub slot_of: Vec<Option<usize>>,
     /// Weights and margins.
     pub weights: Weights,
+    /// The mode whose newly made contacts are softened (see [`Problem::row_weight`]).
+    pub soft_mode: Option<usize>,
     robot_shapes: Vec<Collidable>,
     object_shapes: Vec<Collidable>,
     contact_of_channel: Vec<Option<usize>>,
@@ -287,9 +289,34 @@ impl<'a> Problem<'a> {
             movables,
             slot_of,
             weights,
+            soft_mode: None,
             robot_shapes,
             object_shapes,
             contact_of_channel,
+        }
+    }
+
+    /// Relative weight of a row's violation in the merit. Rows of the contacts that
+    /// `soft_mode` makes (channels whose value changes there) weigh a tenth, so that when the
+    /// prefix ending at that mode is infeasible, the violation gathers on the new contact and
+    /// the feedback names it, instead of spreading to contacts that were fine before.
+    pub fn row_weight(&self, r: &Row) -> f64 {
+        let (Some(m), Some(c)) = (self.soft_mode, r.label.channel) else {
+            return 1.0;
+        };
+        let knot = &self.layout.knots[r.label.knot];
+        if knot.mode != m || m == 0 {
+            return 1.0;
+        }
+        let before = self
+            .layout
+            .knots
+            .iter()
+            .rev()
+            .find(|k| k.mode == m - 1 && k.kind == super::plan::KnotKind::Interior);
+        match before {
+            Some(b) if b.values[c] != knot.values[c] => 0.1,
+            _ => 1.0,
         }
     }
 
@@ -361,6 +388,9 @@ impl<'a> Problem<'a> {
             self.contact_rows(state, k, &mut kin, &mut rows);
             self.object_rows(state, k, &mut rows);
             self.collision_rows(state, k, &mut kin, &mut rows);
+            if k > 0 {
+                self.sweep_rows(state, k, &mut rows);
+            }
             self.knot_costs(state, k, &kin, &mut costs);
         }
         self.start_rows(state, &mut rows);
@@ -665,18 +695,7 @@ impl<'a> Problem<'a> {
             });
         }
         // Objects against the scene, except their support and what rests on them.
-        let supports: Vec<(usize, usize)> = self
-            .scene
-            .channels
-            .iter()
-            .enumerate()
-            .filter_map(|(c, ch)| match (ch.kind, knot.values[c]) {
-                (ChannelKind::Object(o), ContactValue::Object { env_id, .. }) => {
-                    self.scene.feature(env_id).map(|f| (o, f.object))
-                }
-                _ => None,
-            })
-            .collect();
+        let supports = self.supports_at(k);
         for (s, &o) in self.movables.iter().enumerate() {
             for other in 0..self.scene.objects.len() {
                 if other == o || supports.contains(&(o, other)) || supports.contains(&(other, o)) {
@@ -731,6 +750,104 @@ impl<'a> Problem<'a> {
                         what,
                     },
                 });
+            }
+        }
+    }
+
+    /// (object, support) pairs of the resting objects at knot `k`.
+    fn supports_at(&self, k: usize) -> Vec<(usize, usize)> {
+        let knot = &self.layout.knots[k];
+        self.scene
+            .channels
+            .iter()
+            .enumerate()
+            .filter_map(|(c, ch)| match (ch.kind, knot.values[c]) {
+                (ChannelKind::Object(o), ContactValue::Object { env_id, .. }) => {
+                    self.scene.feature(env_id).map(|f| (o, f.object))
+                }
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Movable objects between knots `k - 1` and `k`: poses along the straight line between
+    /// them must clear the fixed scene too, so that a box cannot pass through a table top
+    /// between two knots.
+    fn sweep_rows(&self, state: &State, k: usize, rows: &mut Vec<Row>) {
+        let (before, after) = (self.supports_at(k - 1), self.supports_at(k));
+        for (s, &o) in self.movables.iter().enumerate() {
+            let (a, b) = (state.obj[k - 1][s], state.obj[k][s]);
+            if (0..4).map(|d| (a[d] - b[d]).abs()).fold(0.0, f64::max) < 1e-3 {
+                continue;
+            }
+            // Samples every 8 cm of travel (at most 8), so thin slabs cannot slip between them.
+            let travel =
+                ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+            let n = ((travel / 0.08).ceil() as usize).clamp(1, 8);
+            for i in 1..=n {
+                let t = i as f64 / (n + 1) as f64;
+                let at = [
+                    a[0] + t * (b[0] - a[0]),
+                    a[1] + t * (b[1] - a[1]),
+                    a[2] + t * (b[2] - a[2]),
+                    a[3] + t * (b[3] - a[3]),
+                ];
+                let pose = object_pose(&at);
+                for other in 0..self.scene.objects.len() {
+                    if other == o || self.slot_of[other].is_some() {
+                        continue;
+                    }
+                    // The path must not pass through its supports either (no setting a box down
+                    // through the table it ends on), but may cut the support's edge by 3 cm:
+                    // knots are straight-line samples of a motion that would round that corner.
+                    let support = before.contains(&(o, other)) || after.contains(&(o, other));
+                    let clearance = if support {
+                        -0.03
+                    } else {
+                        self.weights.clearance
+                    };
+                    let other_pose = self.scene_object_pose(state, k, other);
+                    let Some(prox) = proximity(
+                        &self.object_shapes[o],
+                        &pose,
+                        &self.object_shapes[other],
+                        &other_pose,
+                        self.weights.activation,
+                    ) else {
+                        continue;
+                    };
+                    // The sample moves by (1 - t) of knot k-1's increment and t of knot k's.
+                    let mut unit = Vec::new();
+                    self.push_object_point(
+                        &mut unit,
+                        k,
+                        s,
+                        &pose,
+                        &prox.point_a,
+                        &prox.normal,
+                        -1.0,
+                    );
+                    let mut jac = Vec::new();
+                    for &(i, x) in &unit {
+                        jac.push((i, t * x));
+                        jac.push((i - self.vars.stride, (1.0 - t) * x));
+                    }
+                    let what = What::Collision(
+                        self.scene.objects[o].name.clone(),
+                        self.scene.objects[other].name.clone(),
+                    );
+                    rows.push(Row {
+                        value: prox.distance - clearance,
+                        jac,
+                        eq: false,
+                        label: Label {
+                            knot: k,
+                            channel: None,
+                            env_id: None,
+                            what,
+                        },
+                    });
+                }
             }
         }
     }

@@ -84,8 +84,8 @@ fn cost(costs: &[Square]) -> f64 {
         .sum()
 }
 
-fn violation(rows: &[Row]) -> f64 {
-    rows.iter().map(Row::violation).sum()
+fn violation(p: &Problem, rows: &[Row]) -> f64 {
+    rows.iter().map(|r| p.row_weight(r) * r.violation()).sum()
 }
 
 fn max_violation(rows: &[Row]) -> f64 {
@@ -93,7 +93,7 @@ fn max_violation(rows: &[Row]) -> f64 {
 }
 
 /// The value of the QP's model of the merit at step `d`.
-fn model_merit(rows: &[Row], costs: &[Square], rho: f64, d: &[f64]) -> f64 {
+fn model_merit(p: &Problem, rows: &[Row], costs: &[Square], rho: f64, d: &[f64]) -> f64 {
     let lin = |v: f64, jac: &[(usize, f64)]| v + jac.iter().map(|&(i, x)| x * d[i]).sum::<f64>();
     let c: f64 = costs
         .iter()
@@ -103,7 +103,7 @@ fn model_merit(rows: &[Row], costs: &[Square], rho: f64, d: &[f64]) -> f64 {
         .iter()
         .map(|r| {
             let l = lin(r.value, &r.jac);
-            if r.eq { l.abs() } else { (-l).max(0.0) }
+            p.row_weight(r) * if r.eq { l.abs() } else { (-l).max(0.0) }
         })
         .sum();
     c + rho * v
@@ -131,7 +131,7 @@ fn build_qp(
             continue;
         }
         let t = qp.add_var();
-        qp.add_c(t, rho);
+        qp.add_c(t, rho * p.row_weight(r));
         let mut a = r.jac.clone();
         if r.eq {
             // |v + a·d| ≤ t.
@@ -177,7 +177,7 @@ pub fn solve(p: &Problem, mut state: State, settings: &Settings) -> Outcome {
     let mut status = Status::IterationLimit;
     while iterations < settings.max_iter {
         iterations += 1;
-        let merit = cost(&costs) + rho * violation(&rows);
+        let merit = cost(&costs) + rho * violation(p, &rows);
         let tq = Instant::now();
         let qp = build_qp(p, &state, &rows, &costs, rho, damping);
         let (qs, sol) = qp.solve(settings.qp_iter);
@@ -187,7 +187,7 @@ pub fn solve(p: &Problem, mut state: State, settings: &Settings) -> Outcome {
                 rows.len(),
                 qp.n(),
                 tq.elapsed().as_secs_f64() * 1e3,
-                violation(&rows),
+                violation(p, &rows),
                 max_violation(&rows)
             );
         }
@@ -200,7 +200,7 @@ pub fn solve(p: &Problem, mut state: State, settings: &Settings) -> Outcome {
             break;
         }
         let d = &sol[..p.vars.n];
-        let predicted = merit - model_merit(&rows, &costs, rho, d);
+        let predicted = merit - model_merit(p, &rows, &costs, rho, d);
         let step_norm = d.iter().fold(0.0f64, |a, x| a.max(x.abs()));
         // Backtrack along the QP step before damping harder: a linearisation costs a few
         // milliseconds, a QP tens.
@@ -209,7 +209,7 @@ pub fn solve(p: &Problem, mut state: State, settings: &Settings) -> Outcome {
             for alpha in [1.0, 0.5, 0.25] {
                 let trial = p.step(&state, d, alpha);
                 let (trial_rows, trial_costs) = p.linearize(&trial);
-                let trial_merit = cost(&trial_costs) + rho * violation(&trial_rows);
+                let trial_merit = cost(&trial_costs) + rho * violation(p, &trial_rows);
                 // The model is convex along the step, so α·predicted bounds its decrease.
                 if merit - trial_merit >= 0.1 * alpha * predicted {
                     state = trial;

@@ -2,8 +2,9 @@
 
 use std::path::PathBuf;
 
+use robots::spatial::Vec3;
 use scenes::program::{Limits, evaluate};
-use scenes::{ContactPlan, SceneLibrary, Task, TaskId};
+use scenes::{ChannelKind, ContactPlan, SceneLibrary, Task, TaskId};
 use solver::ik::{Report, Settings, check};
 
 fn fixture(name: &str) -> String {
@@ -39,35 +40,211 @@ fn run(id: &str, file: &str) -> (ContactPlan, Report) {
     (plan, report)
 }
 
-#[test]
-fn parkour_pick_place_2_reference_plan_is_feasible() {
-    let (_, r) = run(
-        "parkour_pick_place_2/default/place_box_on_table",
-        "parkour_pick_place_2.py",
-    );
+/// A feasible reference plan: every knot's contacts re-checked independently.
+fn feasible(id: &str, file: &str) -> Report {
+    let (plan, r) = run(id, file);
     assert!(r.feasible, "{}", r.feedback);
+    assert_eq!(
+        (r.prefix, r.modes, r.failed_mode),
+        (plan.modes.len(), plan.modes.len(), None)
+    );
+    assert_eq!(
+        r.knots.len(),
+        2 * plan.modes.len() - 1,
+        "a switch knot per boundary and an interior knot per mode"
+    );
+    verify(id, &plan, &r);
+    r
 }
 
-/// The intent of the scene: table_tall cannot be served from the floor.
-#[test]
-fn parkour_pick_place_2_from_the_floor_fails_at_the_place() {
-    let (plan, r) = run(
-        "parkour_pick_place_2/default/place_box_on_table",
-        "parkour_pick_place_2_from_floor.py",
-    );
+/// An intent-skipping plan: fails at `mode` with a cause of at least 5 cm.
+fn fails_at(id: &str, file: &str, mode: usize) -> Report {
+    let (plan, r) = run(id, file);
     assert!(!r.feasible);
     assert_eq!(r.modes, plan.modes.len());
-    assert_eq!(r.failed_mode, Some(9), "{}", r.feedback);
-    assert_eq!(r.prefix, 9);
-    assert!(
-        r.feedback
-            .starts_with("IK infeasible at mode 9 (of 11); mode 0 is the scene's initial state."),
+    assert_eq!(
+        (r.failed_mode, r.prefix),
+        (Some(mode), mode),
         "{}",
         r.feedback
     );
-    let cause = r.cause.expect("a cause");
+    let head = format!(
+        "IK infeasible at mode {mode} (of {}); mode 0 is the scene's initial state.",
+        plan.modes.len()
+    );
+    assert!(r.feedback.starts_with(&head), "{}", r.feedback);
+    let cause = r.cause.clone().expect("a cause");
     assert!(
         cause.amount > 0.05,
         "the failure is not marginal: {cause:?}"
     );
+    r
+}
+
+/// Re-checks a solution from its knots alone, not the solver's rows: every sole and palm in
+/// contact lies flat on its face (sole corners inside it), resting objects sit on their
+/// supports, joints are within limits.
+fn verify(id: &str, plan: &ContactPlan, r: &Report) {
+    let t = task(id);
+    let scene = &t.scene;
+    let model = robots::g1::model();
+    let mut data = robots::Data::new(&model);
+    let layout = solver::ik::plan::layout(&plan.modes);
+    for (k, knot) in r.knots.iter().enumerate() {
+        robots::forward_kinematics(&model, &mut data, &knot.q);
+        for j in 0..model.njoints() {
+            let x = knot.q[model.idx_q(j)];
+            assert!(
+                x >= model.lower[j] - 1e-9 && x <= model.upper[j] + 1e-9,
+                "knot {k}: {} = {x}",
+                model.joint_names[j]
+            );
+        }
+        for (c, ch) in scene.channels.iter().enumerate() {
+            let Some(env_id) = layout.knots[k].values[c].env_id() else {
+                continue;
+            };
+            let f = scene.feature(env_id).expect("feature");
+            let obj = &scene.objects[f.object];
+            // The face at this knot: fixed objects as in the scene, movable ones where the
+            // knot puts them.
+            let (offset, yaw) = match knot.objects.iter().find(|(n, _)| *n == obj.name) {
+                Some((_, p)) => (
+                    Vec3::new(p[0] - obj.xyz[0], p[1] - obj.xyz[1], p[2] - obj.xyz[2]),
+                    p[3],
+                ),
+                None => (Vec3::zeros(), 0.0),
+            };
+            let rect = obj.rect(f.face);
+            let rz = solver::ik::problem::rot_z(yaw);
+            let origin = Vec3::from(obj.xyz);
+            let center = origin + offset + rz * (Vec3::from(rect.center) - origin);
+            let (n, u, w) = (
+                rz * Vec3::from(rect.normal),
+                rz * Vec3::from(rect.u),
+                rz * Vec3::from(rect.v),
+            );
+            let on_face = |p: &Vec3| {
+                let d = p - center;
+                d.dot(&n).abs() < 3e-3
+                    && d.dot(&u).abs() <= rect.half[0] + 3e-3
+                    && d.dot(&w).abs() <= rect.half[1] + 3e-3
+            };
+            match ch.kind {
+                ChannelKind::Sole | ChannelKind::Ee => {
+                    let frame = model.contact_for_channel(&ch.name).expect("contact frame");
+                    let pose = frame.world_pose(&data.body_pose[frame.body]);
+                    let at = scene.describe_env(env_id);
+                    assert!(on_face(&pose.trans), "knot {k}: {} is not on {at}", ch.name);
+                    assert!(
+                        pose.rot.column(2).dot(&n) < -0.995,
+                        "knot {k}: {} is not flat on {at}",
+                        ch.name
+                    );
+                    if ch.kind == ChannelKind::Sole {
+                        for p in frame.corners(&data.body_pose[frame.body]) {
+                            assert!(on_face(&p), "knot {k}: a corner of {} is off {at}", ch.name);
+                        }
+                    }
+                }
+                ChannelKind::Object(o) => {
+                    let (_, p) = knot
+                        .objects
+                        .iter()
+                        .find(|(n, _)| *n == ch.name)
+                        .expect("object pose");
+                    let h = scene.objects[o].shape.half_extents();
+                    let bottom = Vec3::new(p[0], p[1], p[2] - h[2] - scenes::scene::REST_GAP);
+                    assert!(
+                        on_face(&bottom),
+                        "knot {k}: {} does not rest on {}",
+                        ch.name,
+                        scene.describe_env(env_id)
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn parkour_pick_place_2_reference_plan_is_feasible() {
+    feasible(
+        "parkour_pick_place_2/default/place_box_on_table",
+        "parkour_pick_place_2.py",
+    );
+}
+
+/// Intent: table_tall cannot be served from the floor.
+#[test]
+fn parkour_pick_place_2_from_the_floor_fails_at_the_place() {
+    let r = fails_at(
+        "parkour_pick_place_2/default/place_box_on_table",
+        "parkour_pick_place_2_from_floor.py",
+        9,
+    );
+    assert_eq!(
+        r.cause.and_then(|c| c.channel).as_deref(),
+        Some("white_box")
+    );
+}
+
+#[test]
+fn parkour_pick_place_1_reference_plan_is_feasible() {
+    feasible(
+        "parkour_pick_place_1/default/box_on_platform",
+        "parkour_pick_place_1.py",
+    );
+}
+
+/// Intent: the platform is out of reach from the floor.
+#[test]
+fn parkour_pick_place_1_from_the_floor_fails_at_the_place() {
+    let r = fails_at(
+        "parkour_pick_place_1/default/box_on_platform",
+        "parkour_pick_place_1_from_floor.py",
+        9,
+    );
+    assert_eq!(r.cause.and_then(|c| c.channel).as_deref(), Some("box"));
+}
+
+#[test]
+fn climb_table_box_reference_plan_is_feasible() {
+    let r = feasible(
+        "climb_table_box/default/on_table_with_box",
+        "climb_table_box.py",
+    );
+    // The box set down in mode 9 stays where the soles that land in modes 14 and 16 leave it
+    // room: on the table top (0.70 + 0.125 + 5 mm) at the end.
+    let last = r.knots.last().expect("knots");
+    assert!(
+        (last.objects[0].1[2] - 0.83).abs() < 1e-3,
+        "{:?}",
+        last.objects[0]
+    );
+}
+
+#[test]
+fn long_distance_reference_plan_is_feasible() {
+    let r = feasible(
+        "long_distance_pick_place/default/box_on_far_table",
+        "long_distance_pick_place.py",
+    );
+    let last = r.knots.last().expect("knots");
+    assert!(
+        last.objects[0].1[0] > 2.6,
+        "the box ends on the far table: {:?}",
+        last.objects[0]
+    );
+}
+
+/// Intent: about 3 m of walking with the box; two steps do not get there.
+#[test]
+fn long_distance_with_a_short_walk_fails_at_the_place() {
+    let r = fails_at(
+        "long_distance_pick_place/default/box_on_far_table",
+        "long_distance_pick_place_short_walk.py",
+        9,
+    );
+    assert_eq!(r.cause.and_then(|c| c.channel).as_deref(), Some("box"));
 }
