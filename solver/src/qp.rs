@@ -109,6 +109,8 @@ impl Qp {
             .tol_gap_abs(1e-6)
             .tol_gap_rel(1e-6)
             .tol_feas(1e-6)
+            // Refinement cost a quarter of the solve time and changed no SQP step measurably.
+            .iterative_refinement_enable(false)
             .build()
         {
             Ok(s) => s,

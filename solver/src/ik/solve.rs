@@ -74,6 +74,9 @@ pub struct Outcome {
     pub rows: Vec<Row>,
 }
 
+/// Joints closer than this to a limit (rad or m) get a limit row in the QP.
+const LIMIT_NEAR: f64 = 0.3;
+
 /// Inequality rows with more slack than this (m) are left out of the QP.
 const INACTIVE: f64 = 0.05;
 
@@ -154,10 +157,12 @@ fn build_qp(
         for j in 0..m.njoints() {
             let i = p.vars.robot(k, m.idx_v(j));
             let x = state.q[k][m.idx_q(j)];
-            if m.upper[j].is_finite() {
+            // Far from its limits a joint cannot reach them in one damped step, and `step`
+            // clamps anyway: only joints near a limit get a row.
+            if m.upper[j].is_finite() && m.upper[j] - x < LIMIT_NEAR {
                 qp.add_le(vec![(i, 1.0)], m.upper[j] - x);
             }
-            if m.lower[j].is_finite() {
+            if m.lower[j].is_finite() && x - m.lower[j] < LIMIT_NEAR {
                 qp.add_le(vec![(i, -1.0)], x - m.lower[j]);
             }
         }
