@@ -37,6 +37,7 @@ const PLANS: &[(&str, &str)] = &[
         "long_distance_pick_place/default/box_on_far_table",
         "long_distance_pick_place_short_walk.py",
     ),
+    ("box_stacking/default/stack_three", "box_stacking.py"),
 ];
 
 fn main() {

@@ -98,3 +98,28 @@ fn climbing_without_the_box_stops_at_the_goal() {
             .contains("\"box\": final entry must be (6, 2, 1)")
     );
 }
+
+/// box_stacking's intent skipped (order matters): box_c first, then box_b lifted from under
+/// it, which static rule 3 refuses before the kinematic check.
+#[test]
+fn stacking_in_the_wrong_order_breaks_rule_3() {
+    let p = fixture("box_stacking_wrong_order.py");
+    let out = motiondisco(&[
+        "check",
+        "box_stacking/default/stack_three",
+        p.to_str().unwrap(),
+        "--stage",
+        "ik",
+        "--json",
+    ]);
+    let v: Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["band"], "rules");
+    assert_eq!(
+        (
+            v["violations"][0]["rule"].as_u64(),
+            v["violations"][0]["mode"].as_u64()
+        ),
+        (Some(3), Some(20))
+    );
+    assert!(v["ik"].is_null());
+}

@@ -248,3 +248,22 @@ fn long_distance_with_a_short_walk_fails_at_the_place() {
     );
     assert_eq!(r.cause.and_then(|c| c.channel).as_deref(), Some("box"));
 }
+
+#[test]
+fn box_stacking_reference_plan_is_feasible() {
+    let r = feasible("box_stacking/default/stack_three", "box_stacking.py");
+    let last = r.knots.last().expect("knots");
+    let z = |name: &str| {
+        last.objects
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, p)| p[2])
+            .expect("object")
+    };
+    // Three boxes high: 0.13, then 0.25 + 5 mm per level.
+    assert!(
+        (z("box_b") - 0.385).abs() < 1e-3 && (z("box_c") - 0.64).abs() < 1e-3,
+        "{:?}",
+        last.objects
+    );
+}
