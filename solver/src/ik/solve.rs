@@ -74,6 +74,9 @@ pub struct Outcome {
     pub rows: Vec<Row>,
 }
 
+/// Rejected steps in a row that count as a stall.
+const STALL: usize = 5;
+
 /// Joints closer than this to a limit (rad or m) get a limit row in the QP.
 const LIMIT_NEAR: f64 = 0.3;
 
@@ -177,6 +180,7 @@ pub fn solve(p: &Problem, mut state: State, settings: &Settings) -> Outcome {
     let mut damping = settings.damping;
     let (mut rows, mut costs) = p.linearize(&state);
     let mut iterations = 0;
+    let mut rejected = 0;
     // MOTIONDISCO_IK_TRACE=1 prints one line per iteration on stderr (for tuning).
     let trace = std::env::var_os("MOTIONDISCO_IK_TRACE").is_some();
     let mut status = Status::IterationLimit;
@@ -226,6 +230,7 @@ pub fn solve(p: &Problem, mut state: State, settings: &Settings) -> Outcome {
             }
         }
         if accepted {
+            rejected = 0;
             damping = (damping / 3.0).max(1e-6);
             // A feasibility check: stop at the first feasible iterate.
             if max_violation(&rows) <= settings.tol {
@@ -233,10 +238,14 @@ pub fn solve(p: &Problem, mut state: State, settings: &Settings) -> Outcome {
                 break;
             }
         } else {
+            rejected += 1;
             damping *= 4.0;
         }
+        // Stalled: a negligible step, or five rejections in a row (the model no longer
+        // predicts the merit, so more damping only shrinks the step).
         let small = step_norm < 1e-5 || predicted.abs() < 1e-7 * (1.0 + merit);
-        if small || damping > 1e5 {
+        if small || rejected >= STALL || damping > 1e5 {
+            rejected = 0;
             if max_violation(&rows) <= settings.tol {
                 status = Status::Feasible;
                 break;
