@@ -86,6 +86,21 @@ pub struct Square {
     pub weight: f64,
 }
 
+/// An inequality row keeping two named bodies apart at knot `k`.
+fn collision_row(k: usize, value: f64, jac: Vec<(usize, f64)>, a: String, b: String) -> Row {
+    Row {
+        value,
+        jac,
+        eq: false,
+        label: Label {
+            knot: k,
+            channel: None,
+            env_id: None,
+            what: What::Collision(a, b),
+        },
+    }
+}
+
 /// Weights and margins of the problem.
 #[derive(Clone, Debug)]
 pub struct Weights {
@@ -642,18 +657,13 @@ impl<'a> Problem<'a> {
                         1.0,
                     );
                 }
-                let what = What::Collision(col.name.clone(), self.scene.objects[o].name.clone());
-                rows.push(Row {
-                    value: prox.distance - w.clearance,
+                rows.push(collision_row(
+                    k,
+                    prox.distance - w.clearance,
                     jac,
-                    eq: false,
-                    label: Label {
-                        knot: k,
-                        channel: None,
-                        env_id: None,
-                        what,
-                    },
-                });
+                    col.name.clone(),
+                    self.scene.objects[o].name.clone(),
+                ));
             }
         }
         for &(i, j) in &self.model.collision_pairs {
@@ -681,18 +691,13 @@ impl<'a> Problem<'a> {
                     jac.push((self.vars.robot(k, t), x));
                 }
             }
-            let what = What::Collision(a.name.clone(), b.name.clone());
-            rows.push(Row {
-                value: prox.distance - w.self_clearance,
+            rows.push(collision_row(
+                k,
+                prox.distance - w.self_clearance,
                 jac,
-                eq: false,
-                label: Label {
-                    knot: k,
-                    channel: None,
-                    env_id: None,
-                    what,
-                },
-            });
+                a.name.clone(),
+                b.name.clone(),
+            ));
         }
         // Objects against the scene, except their support and what rests on them.
         let supports = self.supports_at(k);
@@ -735,21 +740,13 @@ impl<'a> Problem<'a> {
                         1.0,
                     );
                 }
-                let what = What::Collision(
+                rows.push(collision_row(
+                    k,
+                    prox.distance - w.clearance,
+                    jac,
                     self.scene.objects[o].name.clone(),
                     self.scene.objects[other].name.clone(),
-                );
-                rows.push(Row {
-                    value: prox.distance - w.clearance,
-                    jac,
-                    eq: false,
-                    label: Label {
-                        knot: k,
-                        channel: None,
-                        env_id: None,
-                        what,
-                    },
-                });
+                ));
             }
         }
     }
@@ -832,21 +829,13 @@ impl<'a> Problem<'a> {
                         jac.push((i, t * x));
                         jac.push((i - self.vars.stride, (1.0 - t) * x));
                     }
-                    let what = What::Collision(
+                    rows.push(collision_row(
+                        k,
+                        prox.distance - clearance,
+                        jac,
                         self.scene.objects[o].name.clone(),
                         self.scene.objects[other].name.clone(),
-                    );
-                    rows.push(Row {
-                        value: prox.distance - clearance,
-                        jac,
-                        eq: false,
-                        label: Label {
-                            knot: k,
-                            channel: None,
-                            env_id: None,
-                            what,
-                        },
-                    });
+                    ));
                 }
             }
         }
