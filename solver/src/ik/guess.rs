@@ -8,8 +8,6 @@ use scenes::{ContactPlan, ContactValue, ModeSource};
 use super::plan::KnotKind;
 use super::problem::{Problem, REST_GAP, State, object_pose};
 
-/// Pelvis height above the soles in the nominal posture, m.
-const STAND: f64 = 0.757;
 /// Horizontal distance from the pelvis to a grasp target, m.
 const REACH: f64 = 0.36;
 /// Horizontal clearance kept between the pelvis and furniture in the guess, m.
@@ -48,6 +46,8 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
         yaw: scene.robot.base_yaw,
     };
     let floor_top = scene.objects[scene.robot.support].top_z();
+    // Pelvis height above the soles in the model's nominal posture (0.757 m for the G1).
+    let stand = robots::config::nominal(model)[2];
     // Object positions as the modes go, and the base each mode implies.
     let mut obj: Vec<[f64; 4]> = p
         .movables
@@ -88,7 +88,7 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
             }
         }
         if top.is_finite() {
-            b.z = top + STAND;
+            b.z = top + stand;
         }
         if let Some(at) = raised {
             b.x = at.x;
