@@ -252,17 +252,4 @@ impl Model {
     pub fn idx_v(&self, j: usize) -> usize {
         BASE_NV + j
     }
-
-    /// Whether body `ancestor` lies on the path from `body` to the base (a body supports itself).
-    pub fn supports(&self, ancestor: usize, mut body: usize) -> bool {
-        loop {
-            if body == ancestor {
-                return true;
-            }
-            if body == BASE_BODY {
-                return false;
-            }
-            body = self.body_parent[body];
-        }
-    }
 }
