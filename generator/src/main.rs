@@ -64,6 +64,10 @@ enum Command {
         /// Print one JSON object on stdout.
         #[arg(long)]
         json: bool,
+        /// With `--stage ik`: write the solved knots (mode, configuration, object poses)
+        /// to this JSON file; each knot's `config` is a `robot fk --q` file.
+        #[arg(long, value_name = "FILE.json")]
+        knots: Option<PathBuf>,
     },
     /// Robot model tools.
     Robot {
@@ -193,7 +197,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             program,
             stage,
             json,
-        } => cmd_check(&task(&lib, &t)?, &program, stage, json),
+            knots,
+        } => cmd_check(&task(&lib, &t)?, &program, stage, json, knots.as_deref()),
         Command::Robot {
             command: RobotCommand::Fk { q, robot, json },
         } => cmd_robot_fk(&q, robot.as_deref(), json),
@@ -294,7 +299,18 @@ fn cmd_plan(task: &Task, path: &Path, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn cmd_check(task: &Task, path: &Path, stage: StageArg, json: bool) -> anyhow::Result<()> {
+fn cmd_check(
+    task: &Task,
+    path: &Path,
+    stage: StageArg,
+    json: bool,
+    knots: Option<&Path>,
+) -> anyhow::Result<()> {
+    if knots.is_some() && stage != StageArg::Ik {
+        return Err(bad(
+            "--knots needs --stage ik: the knots are the kinematic check's solution",
+        ));
+    }
     let t0 = Instant::now();
     let run = run_program(task, path)?;
     let t_program = t0.elapsed();
@@ -302,13 +318,22 @@ fn cmd_check(task: &Task, path: &Path, stage: StageArg, json: bool) -> anyhow::R
     let ev: Evaluation = score_rules(task, run);
     let t_rules = t1.elapsed();
     let t2 = Instant::now();
+    let model = robots::g1::model();
     let (ev, ik) = if stage == StageArg::Ik {
-        let model = robots::g1::model();
         generator::scoring::score_ik(task, &model, ev, &solver::ik::Settings::default())
     } else {
         (ev, None)
     };
     let t_ik = ik.as_ref().map(|_| t2.elapsed());
+    if let Some(file) = knots {
+        // No knots when the check never ran (the plan stopped at an earlier band): an empty
+        // list says so rather than a missing file.
+        let value = match &ik {
+            Some(report) => generator::scoring::knots_json(&model, report),
+            None => json!({ "feasible": null, "knots": [] }),
+        };
+        write_atomic(file, format!("{value:#}\n").as_bytes())?;
+    }
     if json {
         let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
         println!(
@@ -337,4 +362,20 @@ fn cmd_check(task: &Task, path: &Path, stage: StageArg, json: bool) -> anyhow::R
         println!("{}", ev.feedback);
     }
     Ok(())
+}
+
+/// Writes `bytes` to `path` through a temporary file beside it and a rename, so a reader never
+/// sees a half-written file. A path that cannot be written is bad input.
+fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
+    let Some(name) = name else {
+        return Err(bad(format!("{}: not a file path", path.display())));
+    };
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    std::fs::write(&tmp, bytes)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            bad(format!("{}: cannot write: {e}", path.display()))
+        })
 }

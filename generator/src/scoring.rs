@@ -232,3 +232,45 @@ pub fn ik_json(report: &solver::ik::Report) -> serde_json::Value {
         "knots": report.knots.len(),
     })
 }
+
+/// The per-knot output of the kinematic check (the TO's warm start) as JSON: for each knot
+/// its mode, whether it is the switch into that mode, the robot configuration in the form
+/// `robot fk --q` reads, and the pose of every movable object. When the plan is infeasible
+/// these are the knots of the longest feasible prefix.
+pub fn knots_json(model: &robots::Model, report: &solver::ik::Report) -> serde_json::Value {
+    let knots: Vec<serde_json::Value> = report
+        .knots
+        .iter()
+        .map(|k| {
+            let joint_pos: serde_json::Map<String, serde_json::Value> = (0..model.njoints())
+                .map(|j| (model.joint_names[j].clone(), k.q[model.idx_q(j)].into()))
+                .collect();
+            let objects: serde_json::Map<String, serde_json::Value> = k
+                .objects
+                .iter()
+                .map(|(name, p)| {
+                    (
+                        name.clone(),
+                        serde_json::json!({ "xyz": [p[0], p[1], p[2]], "yaw": p[3] }),
+                    )
+                })
+                .collect();
+            serde_json::json!({
+                "mode": k.mode,
+                "switch": k.switch,
+                "config": {
+                    "base_pos": &k.q[0..3],
+                    "base_quat_wxyz": &k.q[3..7],
+                    "joint_pos": joint_pos,
+                },
+                "objects": objects,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "feasible": report.feasible,
+        "prefix": report.prefix,
+        "modes": report.modes,
+        "knots": knots,
+    })
+}

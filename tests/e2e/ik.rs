@@ -123,3 +123,117 @@ fn stacking_in_the_wrong_order_breaks_rule_3() {
     );
     assert!(v["ik"].is_null());
 }
+
+/// A path under the system temp dir unique to this test process.
+fn temp_path(name: &str) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("motiondisco-e2e-{}-{name}", std::process::id()))
+}
+
+#[test]
+fn knots_file_holds_the_solution_in_robot_fk_form() {
+    let file = temp_path("knots.json");
+    let p = fixture("parkour_pick_place_2.py");
+    let out = motiondisco(&[
+        "check",
+        PPP2,
+        p.to_str().unwrap(),
+        "--stage",
+        "ik",
+        "--json",
+        "--knots",
+        file.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let verdict: Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    let text = std::fs::read_to_string(&file).expect("the knots file is written");
+    let _ = std::fs::remove_file(&file);
+    let v: Value = serde_json::from_str(&text).expect("the knots file is JSON");
+    let knots = v["knots"].as_array().expect("a knot list");
+    assert_eq!(Some(knots.len() as u64), verdict["ik"]["knots"].as_u64());
+    assert_eq!(v["feasible"], true);
+
+    let model = robots::g1::model();
+    for (i, k) in knots.iter().enumerate() {
+        let c = &k["config"];
+        let quat: Vec<f64> = serde_json::from_value(c["base_quat_wxyz"].clone()).unwrap();
+        let norm = quat.iter().map(|x| x * x).sum::<f64>().sqrt();
+        assert!(
+            (norm - 1.0).abs() < 1e-9,
+            "knot {i}: quaternion norm {norm}"
+        );
+        let joints = c["joint_pos"].as_object().unwrap();
+        assert_eq!(joints.len(), model.njoints());
+        for j in 0..model.njoints() {
+            let x = joints[&model.joint_names[j]].as_f64().unwrap();
+            assert!(
+                x >= model.lower[j] - 1e-9 && x <= model.upper[j] + 1e-9,
+                "knot {i}: {} = {x} outside [{}, {}]",
+                model.joint_names[j],
+                model.lower[j],
+                model.upper[j]
+            );
+        }
+    }
+    // Knot 0 is the scene's start: the base over (-1.0, 0.0).
+    let start = &knots[0]["config"]["base_pos"];
+    assert!(
+        (start[0].as_f64().unwrap() + 1.0).abs() < 2e-3 && start[1].as_f64().unwrap().abs() < 2e-3,
+        "{start}"
+    );
+    // At the last knot the box rests on table_tall: top 1.125 + the 5 mm gap + half height
+    // 0.135, its footprint inside the top (centre 0.80, 0; half 0.395).
+    let last = knots.last().unwrap();
+    let xyz = &last["objects"]["white_box"]["xyz"];
+    let (x, y, z) = (
+        xyz[0].as_f64().unwrap(),
+        xyz[1].as_f64().unwrap(),
+        xyz[2].as_f64().unwrap(),
+    );
+    assert!((z - 1.265).abs() < 2e-3, "box z {z}");
+    assert!(
+        (x - 0.80).abs() <= 0.395 - 0.1325 && y.abs() <= 0.395 - 0.1275,
+        "box xy {x} {y}"
+    );
+
+    // Each knot's config is a `robot fk --q` file: the pelvis lands on base_pos.
+    let q = temp_path("q.json");
+    std::fs::write(&q, last["config"].to_string()).unwrap();
+    let fk = motiondisco(&["robot", "fk", "--q", q.to_str().unwrap(), "--json"]);
+    let _ = std::fs::remove_file(&q);
+    assert_eq!(
+        fk.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&fk.stderr)
+    );
+    let fk: Value = serde_json::from_slice(&fk.stdout).unwrap();
+    let pelvis = &fk["links"]["pelvis"]["pos"];
+    for d in 0..3 {
+        let (a, b) = (
+            pelvis[d].as_f64().unwrap(),
+            last["config"]["base_pos"][d].as_f64().unwrap(),
+        );
+        assert!((a - b).abs() < 1e-12, "pelvis {pelvis} vs base_pos");
+    }
+}
+
+#[test]
+fn knots_without_the_ik_stage_is_bad_input_and_writes_nothing() {
+    let file = temp_path("no-knots.json");
+    let p = fixture("parkour_pick_place_2.py");
+    let out = motiondisco(&[
+        "check",
+        PPP2,
+        p.to_str().unwrap(),
+        "--knots",
+        file.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--knots needs --stage ik"));
+    assert!(!file.exists());
+}
