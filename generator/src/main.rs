@@ -318,19 +318,19 @@ fn cmd_check(
     let ev: Evaluation = score_rules(task, run);
     let t_rules = t1.elapsed();
     let t2 = Instant::now();
-    let model = robots::g1::model();
-    let (ev, ik) = if stage == StageArg::Ik {
-        generator::scoring::score_ik(task, &model, ev, &solver::ik::Settings::default())
-    } else {
-        (ev, None)
+    // The model only for the stages that use it.
+    let model = (stage == StageArg::Ik).then(robots::g1::model);
+    let (ev, ik) = match &model {
+        Some(m) => generator::scoring::score_ik(task, m, ev, &solver::ik::Settings::default()),
+        None => (ev, None),
     };
     let t_ik = ik.as_ref().map(|_| t2.elapsed());
     if let Some(file) = knots {
         // No knots when the check never ran (the plan stopped at an earlier band): an empty
         // list says so rather than a missing file.
-        let value = match &ik {
-            Some(report) => generator::scoring::knots_json(&model, report),
-            None => json!({ "feasible": null, "knots": [] }),
+        let value = match (&ik, &model) {
+            (Some(report), Some(m)) => generator::scoring::knots_json(m, report),
+            _ => json!({ "feasible": null, "knots": [] }),
         };
         write_atomic(file, format!("{value:#}\n").as_bytes())?;
     }
