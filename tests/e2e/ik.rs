@@ -5,15 +5,22 @@ use serde_json::Value;
 use crate::{PPP2, fixture, motiondisco};
 
 fn check_ik(file: &str) -> Value {
+    check_ik_with(file, &[])
+}
+
+/// `check PPP2 FILE --stage ik --json` plus `extra` arguments: the JSON verdict.
+fn check_ik_with(file: &str, extra: &[&str]) -> Value {
     let p = fixture(file);
-    let out = motiondisco(&[
+    let mut args = vec![
         "check",
         PPP2,
         p.to_str().unwrap(),
         "--stage",
         "ik",
         "--json",
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    let out = motiondisco(&args);
     assert_eq!(
         out.status.code(),
         Some(0),
@@ -132,24 +139,10 @@ fn temp_path(name: &str) -> std::path::PathBuf {
 #[test]
 fn knots_file_holds_the_solution_in_robot_fk_form() {
     let file = temp_path("knots.json");
-    let p = fixture("parkour_pick_place_2.py");
-    let out = motiondisco(&[
-        "check",
-        PPP2,
-        p.to_str().unwrap(),
-        "--stage",
-        "ik",
-        "--json",
-        "--knots",
-        file.to_str().unwrap(),
-    ]);
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let verdict = check_ik_with(
+        "parkour_pick_place_2.py",
+        &["--knots", file.to_str().unwrap()],
     );
-    let verdict: Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
     let text = std::fs::read_to_string(&file).expect("the knots file is written");
     let _ = std::fs::remove_file(&file);
     let v: Value = serde_json::from_str(&text).expect("the knots file is JSON");
