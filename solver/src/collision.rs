@@ -51,6 +51,16 @@ impl Collidable {
         }
     }
 
+    /// The eight corners of a cuboid placed at `pose`, world; `None` for other shapes.
+    pub fn corners(&self, pose: &Se3) -> Option<[Vec3; 8]> {
+        let h = self.shape.as_cuboid()?.half_extents;
+        let at = pose.compose(&self.local);
+        Some(std::array::from_fn(|i| {
+            let sign = |bit: usize| if i & bit == 0 { -1.0 } else { 1.0 };
+            at.act_point(&Vec3::new(sign(1) * h.x, sign(2) * h.y, sign(4) * h.z))
+        }))
+    }
+
     /// An axis-aligned box of the given half extents.
     pub fn cuboid(half: Vec3) -> Self {
         Collidable {
@@ -116,6 +126,18 @@ pub fn proximity(
     })
 }
 
+/// Signed distance from the point `p` (world) to `b` at `pose_b`, when below `within`.
+/// `point_a` is `p`; the normal points from `p` towards `b` (from `b`'s surface out through
+/// `p` when `p` is inside), so moving `p` along `-normal` increases the distance.
+pub fn point_proximity(p: &Vec3, b: &Collidable, pose_b: &Se3, within: f64) -> Option<Proximity> {
+    let point = Collidable {
+        shape: SharedShape::new(Ball::new(0.0)),
+        local: Se3::IDENTITY,
+    };
+    proximity(&point, &Se3::new(Mat3::identity(), *p), b, pose_b, within)
+        .map(|c| Proximity { point_a: *p, ..c })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -135,6 +157,46 @@ mod tests {
         let deep = proximity(&ball, &at(0.55), &a, &at(0.0), 1.0).expect("touching");
         assert!((deep.distance + 0.05).abs() < 1e-12);
         assert!(proximity(&ball, &at(3.0), &a, &at(0.0), 0.5).is_none());
+    }
+
+    #[test]
+    fn a_flush_box_has_four_corners_at_zero_distance() {
+        // A foot-sized box resting flat on a slab: the witness point alone is one of many
+        // equally close points, the corners are all of them.
+        let foot = Collidable::cuboid(Vec3::new(0.1, 0.04, 0.01));
+        let slab = Collidable::cuboid(Vec3::new(2.0, 2.0, 0.05));
+        let on = Se3::new(Mat3::identity(), Vec3::new(0.3, 0.0, 0.01));
+        let under = Se3::new(Mat3::identity(), Vec3::new(0.0, 0.0, -0.05));
+        let corners = foot.corners(&on).expect("a cuboid");
+        let d: Vec<f64> = corners
+            .iter()
+            .map(|c| point_proximity(c, &slab, &under, 0.1).map_or(f64::NAN, |p| p.distance))
+            .collect();
+        assert_eq!(d.iter().filter(|x| x.abs() < 1e-12).count(), 4, "{d:?}");
+        assert_eq!(
+            d.iter().filter(|x| (**x - 0.02).abs() < 1e-12).count(),
+            4,
+            "{d:?}"
+        );
+        // A corner pushed 1 cm into the slab: negative distance, normal pointing down into it.
+        let inside = point_proximity(&Vec3::new(0.0, 0.0, -0.01), &slab, &under, 0.1).expect("in");
+        assert!(
+            (inside.distance + 0.01).abs() < 1e-12,
+            "{}",
+            inside.distance
+        );
+        assert!(
+            (inside.normal - Vec3::new(0.0, 0.0, -1.0)).norm() < 1e-12,
+            "{:?}",
+            inside.normal
+        );
+        let above = point_proximity(&Vec3::new(0.0, 0.0, 0.03), &slab, &under, 0.1).expect("near");
+        assert!((above.normal - Vec3::new(0.0, 0.0, -1.0)).norm() < 1e-12);
+        assert!(
+            Collidable::from_robot(&robots::Shape::Sphere { radius: 0.1 })
+                .corners(&on)
+                .is_none()
+        );
     }
 
     #[test]

@@ -12,7 +12,7 @@ use scenes::scene::ChannelKind;
 use scenes::{ContactValue, Scene};
 
 use super::plan::{Layout, Phase};
-use crate::collision::{Collidable, proximity};
+use crate::collision::{Collidable, Proximity, point_proximity, proximity};
 
 /// Gap between a resting object and its support (the scenes' 5 mm).
 pub const REST_GAP: f64 = scenes::scene::REST_GAP;
@@ -87,6 +87,9 @@ pub struct Square {
 }
 
 /// An inequality row keeping two named bodies apart at knot `k`.
+/// Corners of a robot box within this distance of its nearest point become rows too, m.
+const CORNER_BAND: f64 = 0.002;
+
 fn collision_row(k: usize, value: f64, jac: Vec<(usize, f64)>, a: String, b: String) -> Row {
     Row {
         value,
@@ -617,12 +620,12 @@ impl<'a> Problem<'a> {
             excused.push((frame.body, f.object));
             excused.push((self.model.body_parent[frame.body], f.object));
         }
-        let body_pose = |b: usize| kin.data.body_pose[b];
         let obj_poses: Vec<Se3> = (0..self.scene.objects.len())
             .map(|o| self.scene_object_pose(state, k, o))
             .collect();
         for (ci, col) in self.model.colliders.iter().enumerate() {
-            let pa = body_pose(col.body).compose(&col.placement);
+            let pa = kin.data.body_pose[col.body].compose(&col.placement);
+            let corners = self.robot_shapes[ci].corners(&pa);
             for o in 0..self.scene.objects.len() {
                 if excused.contains(&(col.body, o)) {
                     continue;
@@ -636,40 +639,36 @@ impl<'a> Problem<'a> {
                 ) else {
                     continue;
                 };
-                robots::point_jacobian(self.model, &kin.jac, col.body, &prox.point_a, &mut kin.j3a);
-                let mut jac = Vec::new();
-                for j in 0..self.model.nv {
-                    let x = -(prox.normal.x * kin.j3a[(0, j)]
-                        + prox.normal.y * kin.j3a[(1, j)]
-                        + prox.normal.z * kin.j3a[(2, j)]);
-                    if x != 0.0 {
-                        jac.push((self.vars.robot(k, j), x));
+                let nearest = prox.distance;
+                let mut push = |prox: &Proximity, kin: &mut KnotKin| {
+                    let jac = self.robot_object_jac(k, kin, col.body, o, &obj_poses[o], prox);
+                    rows.push(collision_row(
+                        k,
+                        prox.distance - w.clearance,
+                        jac,
+                        col.name.clone(),
+                        self.scene.objects[o].name.clone(),
+                    ));
+                };
+                push(&prox, kin);
+                // A box face flush with another (a foot over the floor) has many nearest
+                // points and the witness is any one of them: linearised alone, tilting the
+                // box about it looks like clearing it. The corners near the nearest distance
+                // are rows too, so only a motion that clears all of them counts.
+                for c in corners.iter().flatten() {
+                    if let Some(cp) =
+                        point_proximity(c, &self.object_shapes[o], &obj_poses[o], w.activation)
+                        && cp.distance < nearest + CORNER_BAND
+                    {
+                        push(&cp, kin);
                     }
                 }
-                if let Some(s) = self.slot_of[o] {
-                    self.push_object_point(
-                        &mut jac,
-                        k,
-                        s,
-                        &obj_poses[o],
-                        &prox.point_b,
-                        &prox.normal,
-                        1.0,
-                    );
-                }
-                rows.push(collision_row(
-                    k,
-                    prox.distance - w.clearance,
-                    jac,
-                    col.name.clone(),
-                    self.scene.objects[o].name.clone(),
-                ));
             }
         }
         for &(i, j) in &self.model.collision_pairs {
             let (a, b) = (&self.model.colliders[i], &self.model.colliders[j]);
-            let pa = body_pose(a.body).compose(&a.placement);
-            let pb = body_pose(b.body).compose(&b.placement);
+            let pa = kin.data.body_pose[a.body].compose(&a.placement);
+            let pb = kin.data.body_pose[b.body].compose(&b.placement);
             let Some(prox) = proximity(
                 &self.robot_shapes[i],
                 &pa,
@@ -749,6 +748,32 @@ impl<'a> Problem<'a> {
                 ));
             }
         }
+    }
+
+    /// Gradient of the distance from a point on robot body `body` to scene object `o`.
+    fn robot_object_jac(
+        &self,
+        k: usize,
+        kin: &mut KnotKin,
+        body: usize,
+        o: usize,
+        obj_pose: &Se3,
+        prox: &Proximity,
+    ) -> Vec<(usize, f64)> {
+        robots::point_jacobian(self.model, &kin.jac, body, &prox.point_a, &mut kin.j3a);
+        let mut jac = Vec::new();
+        for j in 0..self.model.nv {
+            let x = -(prox.normal.x * kin.j3a[(0, j)]
+                + prox.normal.y * kin.j3a[(1, j)]
+                + prox.normal.z * kin.j3a[(2, j)]);
+            if x != 0.0 {
+                jac.push((self.vars.robot(k, j), x));
+            }
+        }
+        if let Some(s) = self.slot_of[o] {
+            self.push_object_point(&mut jac, k, s, obj_pose, &prox.point_b, &prox.normal, 1.0);
+        }
+        jac
     }
 
     /// (object, support) pairs of the resting objects at knot `k`.

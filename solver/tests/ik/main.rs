@@ -22,9 +22,12 @@ fn task(id: &str) -> Task {
 }
 
 fn run(id: &str, file: &str) -> (ContactPlan, Report) {
+    run_source(id, file, &fixture(file))
+}
+
+fn run_source(id: &str, file: &str, src: &str) -> (ContactPlan, Report) {
     let t = task(id);
-    let (plan, _) =
-        evaluate(&t.scene, &fixture(file), &Limits::default()).expect("the fixture runs");
+    let (plan, _) = evaluate(&t.scene, src, &Limits::default()).expect("the plan runs");
     let model = robots::g1::model();
     let report = check(&t.scene, &model, &plan, &Settings::default());
     eprintln!(
@@ -43,6 +46,10 @@ fn run(id: &str, file: &str) -> (ContactPlan, Report) {
 /// A feasible reference plan: every knot's contacts re-checked independently.
 fn feasible(id: &str, file: &str) -> Report {
     let (plan, r) = run(id, file);
+    feasible_outcome(id, &plan, r)
+}
+
+fn feasible_outcome(id: &str, plan: &ContactPlan, r: Report) -> Report {
     assert!(r.feasible, "{}", r.feedback);
     assert_eq!(
         (r.prefix, r.modes, r.failed_mode),
@@ -53,7 +60,7 @@ fn feasible(id: &str, file: &str) -> Report {
         2 * plan.modes.len() - 1,
         "a switch knot per boundary and an interior knot per mode"
     );
-    verify(id, &plan, &r);
+    verify(id, plan, &r);
     r
 }
 
@@ -165,6 +172,17 @@ fn verify(id: &str, plan: &ContactPlan, r: &Report) {
             }
         }
     }
+}
+
+/// The foot box lies flush on the floor before each lift: linearised at one witness point,
+/// tilting the foot about that point looked like clearing the floor, and the first step was
+/// reported infeasible ("right_foot collides with floor (0.005 m too close)").
+#[test]
+fn steps_from_a_flat_footed_stance_are_feasible() {
+    let id = "under_table_pick_place/default/box_from_under_table";
+    let src = "plan = {ch: list(seq) for ch, seq in get_initial_mode().items()}\nwalk(plan, 3)\nreturn plan\n";
+    let (plan, r) = run_source(id, "walk(plan, 3)", src);
+    feasible_outcome(id, &plan, r);
 }
 
 #[test]
