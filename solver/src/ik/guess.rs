@@ -38,7 +38,9 @@ fn clamp_into(p: Vec3, center: Vec3, u: Vec3, v: Vec3, half: [f64; 2], inset: f6
 pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
     let scene = p.scene;
     let model = p.model;
-    let nmodes = p.layout.knots.last().map_or(0, |k| k.mode + 1);
+    // Bases over the whole plan, not only the prefix being solved: a prefix that ends in a
+    // walk heads where the plan goes next, so that its solution is a start worth extending.
+    let nmodes = plan.modes.len();
     let start = Base {
         x: scene.robot.base_xyz[0],
         y: scene.robot.base_xyz[1],

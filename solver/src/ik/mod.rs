@@ -104,12 +104,46 @@ fn attempt(
         None => guess::warm_start(&problem, plan),
     };
     let out = solve::solve(&problem, state, settings);
+    if std::env::var_os("MOTIONDISCO_IK_TRACE").is_some() {
+        trace_knots(&problem, &out.state, out.status, &out.rows);
+    }
     Attempt {
         status: out.status,
         state: out.state,
         rows: out.rows,
         layout,
         iterations: out.info.iterations,
+    }
+}
+
+/// With MOTIONDISCO_IK_TRACE set: where each knot of a finished solve puts the pelvis, the
+/// contact frames and the movable objects (stderr, for tuning plans and guesses).
+fn trace_knots(p: &Problem, state: &State, status: Status, rows: &[Row]) {
+    let mut data = robots::Data::new(p.model);
+    eprintln!("ik solve of {} knots: {status:?}", p.vars.knots);
+    let mut worst: Vec<&Row> = rows.iter().filter(|r| r.violation() > 1e-4).collect();
+    worst.sort_by(|a, b| b.violation().total_cmp(&a.violation()));
+    for r in worst.iter().take(8) {
+        eprintln!("  violated by {:.4}: {:?}", r.violation(), r.label);
+    }
+    for (k, q) in state.q.iter().enumerate() {
+        robots::forward_kinematics(p.model, &mut data, q);
+        let mut line = format!(
+            "  knot {k:2} mode {:2} pelvis ({:+.2} {:+.2} {:.2})",
+            p.layout.knots[k].mode, q[0], q[1], q[2]
+        );
+        for c in &p.model.contacts {
+            let t = c.world_pose(&data.body_pose[c.body]).trans;
+            line.push_str(&format!(" {} ({:+.2} {:+.2} {:.2})", c.name, t.x, t.y, t.z));
+        }
+        for (s, &o) in p.movables.iter().enumerate() {
+            let x = state.obj[k][s];
+            line.push_str(&format!(
+                " {} ({:+.2} {:+.2} {:.2})",
+                p.scene.objects[o].name, x[0], x[1], x[2]
+            ));
+        }
+        eprintln!("{line}");
     }
 }
 
@@ -145,16 +179,21 @@ pub fn check(scene: &Scene, model: &Model, plan: &ContactPlan, settings: &Settin
     loop {
         while hi - lo > 1 {
             let mid = (lo + hi) / 2;
-            let a = attempt(
-                scene,
-                model,
-                plan,
-                mid,
-                settings,
-                best_feasible.as_ref().map(|b| &b.state),
-            );
+            let warm = best_feasible.as_ref().map(|b| &b.state);
+            let mut a = attempt(scene, model, plan, mid, settings, warm);
             iterations += a.iterations;
             solves += 1;
+            // A shorter prefix's solution knows nothing of the modes after it (a walk that
+            // stayed put because nothing ahead called for going anywhere), so a probe that
+            // fails from it gets the guess, which looks at the whole plan, too.
+            if a.status != Status::Feasible && warm.is_some() {
+                let cold = attempt(scene, model, plan, mid, settings, None);
+                iterations += cold.iterations;
+                solves += 1;
+                if cold.status == Status::Feasible {
+                    a = cold;
+                }
+            }
             if a.status == Status::Feasible {
                 lo = mid;
                 best_feasible = Some(a);
@@ -332,7 +371,7 @@ fn cause_of(
         ),
         What::Start => (
             "start",
-            "the scene's start state cannot be held".to_string(),
+            "the scene's start state cannot be held (the pelvis over the start, the soles where the start stance puts them)".to_string(),
             None,
         ),
     };

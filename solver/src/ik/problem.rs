@@ -237,6 +237,8 @@ pub struct Problem<'a> {
     robot_shapes: Vec<Collidable>,
     object_shapes: Vec<Collidable>,
     contact_of_channel: Vec<Option<usize>>,
+    /// World pose of each sole channel's frame in the nominal stance at the scene's start.
+    start_soles: Vec<Option<Se3>>,
 }
 
 /// Per-knot kinematics workspace.
@@ -287,10 +289,29 @@ impl<'a> Problem<'a> {
                 Collidable::cuboid(Vec3::new(h[0], h[1], if h[2] > 0.0 { h[2] } else { 0.05 }))
             })
             .collect();
-        let contact_of_channel = scene
+        let contact_of_channel: Vec<Option<usize>> = scene
             .channels
             .iter()
             .map(|c| model.contacts.iter().position(|f| f.channel == c.name))
+            .collect();
+        let mut stance = robots::config::nominal(model);
+        stance[0] = scene.robot.base_xyz[0];
+        stance[1] = scene.robot.base_xyz[1];
+        stance[3] = (scene.robot.base_yaw / 2.0).cos();
+        stance[6] = (scene.robot.base_yaw / 2.0).sin();
+        let mut data = robots::Data::new(model);
+        robots::forward_kinematics(model, &mut data, &stance);
+        let start_soles = scene
+            .channels
+            .iter()
+            .zip(&contact_of_channel)
+            .map(|(ch, f)| match (ch.kind, f) {
+                (ChannelKind::Sole, Some(f)) => {
+                    let frame = &model.contacts[*f];
+                    Some(frame.world_pose(&data.body_pose[frame.body]))
+                }
+                _ => None,
+            })
             .collect();
         Problem {
             scene,
@@ -311,6 +332,7 @@ impl<'a> Problem<'a> {
             robot_shapes,
             object_shapes,
             contact_of_channel,
+            start_soles,
         }
     }
 
@@ -1025,17 +1047,35 @@ impl<'a> Problem<'a> {
             eq: true,
             label: label(),
         });
+        // The soles start where the nominal stance at the start base puts them: mode 0 is the
+        // scene's initial state, not a stance of the solver's choosing.
+        for (c, pose) in self.start_soles.iter().enumerate() {
+            let (Some((p, face)), Some(pose)) = (self.start_phase(c), pose) else {
+                continue;
+            };
+            let inv = self.holder_pose(state, 0, &face).inverse();
+            let at = inv.act_point(&pose.trans);
+            let heading = inv.rot * pose.rot.column(0).into_owned();
+            let now = Vec3::new(state.phase[p][0], state.phase[p][1], state.phase[p][2]);
+            for axis in [face.u, face.v] {
+                rows.push(Row {
+                    value: (now - at).dot(&axis),
+                    jac: (0..3).map(|d| (self.vars.phase(p, d), axis[d])).collect(),
+                    eq: true,
+                    label: label(),
+                });
+            }
+            let yaw = heading.dot(&face.v).atan2(heading.dot(&face.u));
+            let turn = state.phase[p][3] - yaw;
+            rows.push(Row {
+                value: turn.sin().atan2(turn.cos()),
+                jac: vec![(self.vars.phase(p, 3), 1.0)],
+                eq: true,
+                label: label(),
+            });
+        }
         for (c, ch) in self.scene.channels.iter().enumerate() {
-            let ChannelKind::Object(o) = ch.kind else {
-                continue;
-            };
-            let Some(p) = self.layout.knot_phase[0][c] else {
-                continue;
-            };
-            let Some(face) = self.layout.knots[0].values[c]
-                .env_id()
-                .and_then(|e| self.face(e))
-            else {
+            let (ChannelKind::Object(o), Some((p, face))) = (ch.kind, self.start_phase(c)) else {
                 continue;
             };
             let obj = &self.scene.objects[o];
@@ -1050,6 +1090,15 @@ impl<'a> Problem<'a> {
                 });
             }
         }
+    }
+
+    /// The phase of channel `c` at knot 0 and the face it is on, when in contact there.
+    fn start_phase(&self, c: usize) -> Option<(usize, FaceRef)> {
+        let p = self.layout.knot_phase[0][c]?;
+        let face = self.layout.knots[0].values[c]
+            .env_id()
+            .and_then(|e| self.face(e))?;
+        Some((p, face))
     }
 
     /// Rows on phase variables alone: on the face plane and inside the face.

@@ -97,6 +97,30 @@ fn verify(id: &str, plan: &ContactPlan, r: &Report) {
     let model = robots::g1::model();
     let mut data = robots::Data::new(&model);
     let layout = solver::ik::plan::layout(&plan.modes);
+    // Knot 0 is the scene's start: the soles where the nominal stance at the start base puts
+    // them (the solver may not begin from a stance of its own choosing).
+    let mut stance = robots::config::nominal(&model);
+    stance[0] = scene.robot.base_xyz[0];
+    stance[1] = scene.robot.base_xyz[1];
+    stance[3] = (scene.robot.base_yaw / 2.0).cos();
+    stance[6] = (scene.robot.base_yaw / 2.0).sin();
+    let mut start = robots::Data::new(&model);
+    robots::forward_kinematics(&model, &mut start, &stance);
+    robots::forward_kinematics(&model, &mut data, &r.knots[0].q);
+    for c in model
+        .contacts
+        .iter()
+        .filter(|c| c.channel.ends_with("_sole"))
+    {
+        let want = c.world_pose(&start.body_pose[c.body]).trans;
+        let got = c.world_pose(&data.body_pose[c.body]).trans;
+        let off = ((got.x - want.x).powi(2) + (got.y - want.y).powi(2)).sqrt();
+        assert!(
+            off < 3e-3,
+            "knot 0: {} is {off:.3} m from the start stance",
+            c.name
+        );
+    }
     for (k, knot) in r.knots.iter().enumerate() {
         robots::forward_kinematics(&model, &mut data, &knot.q);
         for j in 0..model.njoints() {
@@ -226,13 +250,27 @@ fn parkour_pick_place_1_from_the_floor_fails_at_the_place() {
     assert_eq!(r.cause.and_then(|c| c.channel).as_deref(), Some("box"));
 }
 
+/// Intent: the box must come out from under the table before it can go on top. The crouched
+/// grasp (mode 9) is feasible; setting the box on the table top from under it (mode 11) is
+/// not. Probing prefixes from the solution of the walk alone, which stands still because
+/// nothing after it is in view, once put the failure at the grasp instead.
+#[test]
+fn under_table_without_pulling_the_box_out_fails_at_the_place() {
+    let r = fails_at(
+        "under_table_pick_place/default/box_from_under_table",
+        "under_table_pick_place_no_pull_out.py",
+        11,
+    );
+    assert_eq!(r.cause.and_then(|c| c.channel).as_deref(), Some("box"));
+}
+
 #[test]
 fn climb_table_box_reference_plan_is_feasible() {
     let r = feasible(
         "climb_table_box/default/on_table_with_box",
         "climb_table_box.py",
     );
-    // The box set down in mode 9 stays where the soles that land in modes 14 and 16 leave it
+    // The box set down in mode 11 stays where the soles that land in modes 16 and 18 leave it
     // room: on the table top (0.70 + 0.125 + 5 mm) at the end.
     let last = r.knots.last().expect("knots");
     assert!(
