@@ -40,6 +40,10 @@ const PLANS: &[(&str, &str)] = &[
     ("box_stacking/default/stack_three", "box_stacking.py"),
     (
         "under_table_pick_place/default/box_from_under_table",
+        "under_table_pick_place.py",
+    ),
+    (
+        "under_table_pick_place/default/box_from_under_table",
         "under_table_pick_place_no_pull_out.py",
     ),
 ];

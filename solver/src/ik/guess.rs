@@ -21,6 +21,8 @@ struct Base {
     y: f64,
     z: f64,
     yaw: f64,
+    /// Height of the soles' support, so that `z - floor` is the pelvis height above them.
+    floor: f64,
 }
 
 fn clamp_into(p: Vec3, center: Vec3, u: Vec3, v: Vec3, half: [f64; 2], inset: f64) -> Vec3 {
@@ -46,8 +48,9 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
         y: scene.robot.base_xyz[1],
         z: scene.robot.base_xyz[2],
         yaw: scene.robot.base_yaw,
+        floor: scene.objects[scene.robot.support].top_z(),
     };
-    let floor_top = scene.objects[scene.robot.support].top_z();
+    let floor_top = start.floor;
     // Pelvis height above the soles in the model's nominal posture (0.757 m for the G1).
     let stand = robots::config::nominal(model)[2];
     // Object positions as the modes go, and the base each mode implies.
@@ -91,6 +94,7 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
         }
         if top.is_finite() {
             b.z = top + stand;
+            b.floor = top;
         }
         if let Some(at) = raised {
             b.x = at.x;
@@ -138,6 +142,43 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
                 }
                 b.x -= 0.05 * yaw.cos();
                 b.y -= 0.05 * yaw.sin();
+            }
+        }
+        let walk = matches!(plan.sources.get(k), Some(ModeSource::Walk { .. }));
+        // Walking with an object in the hands: back off until it clears the footprint of every
+        // fixed box that overhangs the floor (a table top), so that a box pulled from under a
+        // table is guessed out in front of it, not still under it, when it is set on top.
+        if walk {
+            let held = |s: usize| {
+                let o = p.movables[s];
+                scene
+                    .channels
+                    .iter()
+                    .position(|ch| ch.kind == ChannelKind::Object(o))
+                    .is_some_and(|c| values[c].is_free())
+            };
+            let carried: Vec<usize> = (0..p.movables.len()).filter(|&s| held(s)).collect();
+            for _ in 0..40 {
+                let (x, y) = (b.x + CARRY * b.yaw.cos(), b.y + CARRY * b.yaw.sin());
+                let blocked = carried.iter().any(|&s| {
+                    let h = scene.objects[p.movables[s]].shape.half_extents();
+                    let r = h[0].max(h[1]) + 0.05;
+                    scene.objects.iter().enumerate().any(|(i, o)| {
+                        let oh = o.shape.half_extents();
+                        !o.is_movable()
+                            && oh[2] > 0.0
+                            && i != scene.robot.support
+                            && o.xyz[2] - oh[2] > b.floor + 0.05
+                            && (x - o.xyz[0]).abs() < oh[0] + r
+                            && (y - o.xyz[1]).abs() < oh[1] + r
+                    })
+                });
+                if !blocked {
+                    break;
+                }
+                b.x -= 0.05 * b.yaw.cos();
+                b.y -= 0.05 * b.yaw.sin();
+                bases[k] = Some(b);
             }
         }
         // Objects: carried ones ride ahead of the pelvis; placed ones land on their support.
@@ -192,7 +233,6 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
                 _ => {}
             }
         }
-        let walk = matches!(plan.sources.get(k), Some(ModeSource::Walk { .. }));
         if !walk {
             bases[k] = Some(b);
         }
@@ -217,6 +257,7 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
                             y: ba.y + t * (bc.y - ba.y),
                             z: ba.z + t * (bc.z - ba.z),
                             yaw: ba.yaw + t * (bc.yaw - ba.yaw),
+                            floor: ba.floor + t * (bc.floor - ba.floor),
                         }
                     }
                     (Some(a), None) => bases[a].unwrap_or(start),
@@ -239,6 +280,7 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
                     y: 0.5 * (a.y + c.y),
                     z: 0.5 * (a.z + c.z),
                     yaw: 0.5 * (a.yaw + c.yaw),
+                    floor: 0.5 * (a.floor + c.floor),
                 }
             }
         };

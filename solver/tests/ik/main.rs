@@ -250,6 +250,36 @@ fn parkour_pick_place_1_from_the_floor_fails_at_the_place() {
     assert_eq!(r.cause.and_then(|c| c.channel).as_deref(), Some("box"));
 }
 
+/// Crouch under the table, pull the box out, stand and set it on top.
+#[test]
+fn under_table_reference_plan_is_feasible() {
+    let id = "under_table_pick_place/default/box_from_under_table";
+    let r = feasible(id, "under_table_pick_place.py");
+    let t = task(id);
+    let top = t
+        .scene
+        .objects
+        .iter()
+        .find(|o| o.name == "table_top")
+        .expect("table_top");
+    let b = t.scene.objects.iter().find(|o| o.name == "box").expect("box");
+    let (th, bh) = (top.shape.half_extents(), b.shape.half_extents());
+    let clear_of_top = |p: &[f64; 4]| {
+        (p[0] - top.xyz[0]).abs() >= th[0] + bh[0] - 0.03
+            || (p[1] - top.xyz[1]).abs() >= th[1] + bh[1] - 0.03
+    };
+    let boxes: Vec<[f64; 4]> = r.knots.iter().map(|k| k.objects[0].1).collect();
+    // Out from under the table top (within the 3 cm corner cut the sweep allows) at some knot
+    // before it ends on top of it: top 0.65 + half height + 5 mm.
+    assert!(
+        boxes.iter().any(clear_of_top),
+        "the box never leaves the table's footprint: {boxes:?}"
+    );
+    let last = boxes.last().expect("knots");
+    let rest = top.xyz[2] + th[2] + bh[2] + scenes::scene::REST_GAP;
+    assert!((last[2] - rest).abs() < 1e-3, "{last:?}");
+}
+
 /// Intent: the box must come out from under the table before it can go on top. The crouched
 /// grasp (mode 9) is feasible; setting the box on the table top from under it (mode 11) is
 /// not. Probing prefixes from the solution of the walk alone, which stands still because
