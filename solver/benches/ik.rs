@@ -39,6 +39,14 @@ const PLANS: &[(&str, &str)] = &[
     ),
     ("box_stacking/default/stack_three", "box_stacking.py"),
     (
+        "move_through_clutter/default/reach_exit",
+        "move_through_clutter.py",
+    ),
+    (
+        "move_through_clutter/default/reach_exit",
+        "move_through_clutter_boxes_left.py",
+    ),
+    (
         "under_table_pick_place/default/box_from_under_table",
         "under_table_pick_place.py",
     ),

@@ -68,7 +68,9 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
     for k in 0..nmodes {
         let values = &plan.modes[k].values;
         let mut b = prev;
-        // Soles: the pelvis over the highest support, inside any new raised surface.
+        // Soles: the pelvis over the highest support, inside any new raised surface, and over
+        // a level surface the soles move onto when it is not there yet (an exit beyond the
+        // floor's end).
         let mut top = f64::NEG_INFINITY;
         let mut raised: Option<Vec3> = None;
         for c in [LEFT_SOLE, RIGHT_SOLE] {
@@ -78,17 +80,20 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
                 let o = &scene.objects[f.object];
                 let t = o.top_z();
                 top = top.max(t);
-                if t > floor_top + 0.05 {
-                    let r = o.rect(f.face);
-                    let at = clamp_into(
+                let r = o.rect(f.face);
+                let into = |inset: f64| {
+                    clamp_into(
                         Vec3::new(prev.x, prev.y, t),
                         Vec3::from(r.center),
                         Vec3::from(r.u),
                         Vec3::from(r.v),
                         r.half,
-                        0.15,
-                    );
-                    raised = Some(at);
+                        inset,
+                    )
+                };
+                let off_face = (into(0.0) - Vec3::new(prev.x, prev.y, t)).norm() > 1e-6;
+                if t > floor_top + 0.05 || off_face {
+                    raised = Some(into(0.15));
                 }
             }
         }
@@ -309,20 +314,36 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
     state
 }
 
-/// A start for `p` from the solution `prev` of a shorter prefix: its knots kept, each new knot
-/// a copy of its last one, its phases kept and the new ones read off the knots.
-pub fn extend(p: &Problem, prev: &State) -> State {
+/// A start for `p` from the solution `prev` of a shorter prefix. Its knots are kept up to the
+/// end of its last mode that is not a walk: a trailing walk was solved with nothing ahead of
+/// it and stood still. The knots after that come from the whole-plan guess, moved so that it
+/// continues from the last kept knot; the objects stay where that knot has them.
+/// Phases whose first knot is kept are kept, the others are read off the knots.
+pub fn extend(p: &Problem, prev: &State, plan: &ContactPlan) -> State {
     let nk = p.vars.knots;
-    let keep = prev.q.len().min(nk);
+    let walk = |m: usize| matches!(plan.sources.get(m), Some(ModeSource::Walk { .. }));
+    let mut keep = prev.q.len().min(nk);
+    while keep > 1 && walk(p.layout.knots[keep - 1].mode) {
+        keep -= 1;
+    }
+    let guess = warm_start(p, plan);
+    let Some(anchor) = keep.checked_sub(1) else {
+        return guess;
+    };
     let mut q = prev.q[..keep].to_vec();
     let mut obj = prev.obj[..keep].to_vec();
-    while q.len() < nk {
-        q.push(
-            q.last()
-                .cloned()
-                .unwrap_or_else(|| robots::config::nominal(p.model)),
-        );
-        obj.push(obj.last().cloned().unwrap_or_default());
+    let (dx, dy) = (
+        prev.q[anchor][0] - guess.q[anchor][0],
+        prev.q[anchor][1] - guess.q[anchor][1],
+    );
+    for k in keep..nk {
+        let mut qk = guess.q[k].clone();
+        qk[0] += dx;
+        qk[1] += dy;
+        q.push(qk);
+        // Objects stay where the last kept knot has them: a contact the new modes cannot make
+        // then shows up on that contact, which the feedback names.
+        obj.push(prev.obj[anchor].clone());
     }
     let mut state = State {
         q,
@@ -334,9 +355,10 @@ pub fn extend(p: &Problem, prev: &State) -> State {
         .into_iter()
         .enumerate()
         .map(|(i, f)| {
+            let kept = p.phases()[i].knots[0] < keep;
             prev.phase
                 .get(i)
-                .filter(|x| x.len() == f.len())
+                .filter(|x| kept && x.len() == f.len())
                 .cloned()
                 .unwrap_or(f)
         })

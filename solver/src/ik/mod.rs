@@ -98,9 +98,8 @@ fn attempt(
     let mut problem = Problem::new(scene, model, layout.clone(), Weights::default());
     problem.soft_mode = n.checked_sub(1);
     let state = match warm {
-        // A solution of a shorter prefix: its knots as they are, the new knots where its last
-        // one left the robot and the objects, the new phases read off those knots.
-        Some(w) => guess::extend(&problem, w),
+        // A solution of a shorter prefix, continued by the guess (see `guess::extend`).
+        Some(w) => guess::extend(&problem, w, plan),
         None => guess::warm_start(&problem, plan),
     };
     let out = solve::solve(&problem, state, settings);

@@ -641,6 +641,18 @@ impl<'a> Problem<'a> {
             };
             excused.push((frame.body, f.object));
             excused.push((self.model.body_parent[frame.body], f.object));
+            // A sole flat on a top face also lies flat on any fixed top level with it (a floor
+            // that runs on into an exit area): resting across the seam is not a collision.
+            let rect = self.scene.objects[f.object].rect(f.face);
+            let face_z = rect.center[2];
+            if self.scene.channels[c].kind == ChannelKind::Sole && rect.normal[2] > 0.99 {
+                for (o, other) in self.scene.objects.iter().enumerate() {
+                    if o != f.object && !other.is_movable() && (other.top_z() - face_z).abs() < 1e-3
+                    {
+                        excused.push((frame.body, o));
+                    }
+                }
+            }
         }
         let obj_poses: Vec<Se3> = (0..self.scene.objects.len())
             .map(|o| self.scene_object_pose(state, k, o))

@@ -262,7 +262,12 @@ fn under_table_reference_plan_is_feasible() {
         .iter()
         .find(|o| o.name == "table_top")
         .expect("table_top");
-    let b = t.scene.objects.iter().find(|o| o.name == "box").expect("box");
+    let b = t
+        .scene
+        .objects
+        .iter()
+        .find(|o| o.name == "box")
+        .expect("box");
     let (th, bh) = (top.shape.half_extents(), b.shape.half_extents());
     let clear_of_top = |p: &[f64; 4]| {
         (p[0] - top.xyz[0]).abs() >= th[0] + bh[0] - 0.03
@@ -292,6 +297,53 @@ fn under_table_without_pulling_the_box_out_fails_at_the_place() {
         11,
     );
     assert_eq!(r.cause.and_then(|c| c.channel).as_deref(), Some("box"));
+}
+
+/// Both boxes lifted out of the corridor onto the wall tops, then out to the exit.
+#[test]
+fn move_through_clutter_reference_plan_is_feasible() {
+    let id = "move_through_clutter/default/reach_exit";
+    let r = feasible(id, "move_through_clutter.py");
+    let t = task(id);
+    let wall = t
+        .scene
+        .objects
+        .iter()
+        .find(|o| o.name == "wall_left")
+        .expect("wall");
+    let inner = wall.xyz[1] - wall.shape.half_extents()[1];
+    let last = r.knots.last().expect("knots");
+    for (name, p) in &last.objects {
+        let o = t
+            .scene
+            .objects
+            .iter()
+            .find(|o| &o.name == name)
+            .expect("object");
+        let h = o.shape.half_extents();
+        // On a wall top (0.70 + half height + 5 mm) and wholly outside the corridor.
+        let rest = wall.top_z() + h[2] + scenes::scene::REST_GAP;
+        assert!((p[2] - rest).abs() < 1e-3, "{name} at {p:?}");
+        assert!(
+            p[1].abs() - h[0].max(h[1]) >= inner - 1e-3,
+            "{name} at {p:?}"
+        );
+    }
+}
+
+/// Intent: the boxes block the corridor; walking on without moving them does not reach the
+/// exit.
+#[test]
+fn move_through_clutter_without_moving_the_boxes_fails_at_the_exit() {
+    let r = fails_at(
+        "move_through_clutter/default/reach_exit",
+        "move_through_clutter_boxes_left.py",
+        22,
+    );
+    assert_eq!(
+        r.cause.and_then(|c| c.channel).as_deref(),
+        Some("right_sole")
+    );
 }
 
 #[test]
@@ -324,7 +376,7 @@ fn long_distance_reference_plan_is_feasible() {
     );
 }
 
-/// Intent: about 3 m of walking with the box; two steps do not get there.
+/// Intent: about 3 m of walking with the box; one step does not get there.
 #[test]
 fn long_distance_with_a_short_walk_fails_at_the_place() {
     let r = fails_at(
