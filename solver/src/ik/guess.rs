@@ -36,6 +36,34 @@ fn clamp_into(p: Vec3, center: Vec3, u: Vec3, v: Vec3, half: [f64; 2], inset: f6
     center + u * a + v * b
 }
 
+/// Where the hands reach for (the mean of the faces they touch) in the first mode, after
+/// mode `k`, that follows a sole standing on object `o`; `None` when no sole stands on it.
+fn reach_from_atop(p: &Problem, plan: &ContactPlan, k: usize, o: usize) -> Option<Vec3> {
+    let scene = p.scene;
+    let on_o = |v: ContactValue| {
+        v.env_id()
+            .and_then(|e| scene.feature(e))
+            .is_some_and(|f| f.object == o)
+    };
+    let atop = (k + 1..plan.modes.len()).find(|&m| {
+        [LEFT_SOLE, RIGHT_SOLE]
+            .iter()
+            .any(|&c| on_o(plan.modes[m].values[c]))
+    })?;
+    plan.modes[atop..].iter().find_map(|m| {
+        let faces: Vec<Vec3> = [LEFT_EE, RIGHT_EE]
+            .iter()
+            .filter_map(|&c| match m.values[c] {
+                ContactValue::Env { env_id } if !on_o(m.values[c]) => scene
+                    .feature(env_id)
+                    .map(|f| Vec3::from(scene.objects[f.object].rect(f.face).center)),
+                _ => None,
+            })
+            .collect();
+        (!faces.is_empty()).then(|| faces.iter().sum::<Vec3>() / faces.len() as f64)
+    })
+}
+
 /// A warm-start state for `p`, whose modes are the first ones of `plan`.
 pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
     let scene = p.scene;
@@ -224,8 +252,12 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
                             None => Vec3::zeros(),
                         };
                         let center = Vec3::from(r.center) + support_pose;
+                        // Set down where it serves: as near as the face allows to what the
+                        // hands reach for once the robot stands on it, if it ever does.
+                        let aim = reach_from_atop(p, plan, k, o)
+                            .unwrap_or(Vec3::new(obj[s][0], obj[s][1], 0.0));
                         let at = clamp_into(
-                            Vec3::new(obj[s][0], obj[s][1], 0.0),
+                            Vec3::new(aim.x, aim.y, 0.0),
                             center,
                             Vec3::from(r.u),
                             Vec3::from(r.v),
@@ -416,4 +448,53 @@ fn initial_phases(p: &Problem, state: &State) -> Vec<Vec<f64>> {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ik::plan::layout;
+    use crate::ik::problem::Weights;
+    use scenes::program::{Limits, evaluate};
+
+    /// The box that the robot will stand on to reach the banana is guessed set down on the
+    /// table as near the shelf as the table top allows, not where it was carried to.
+    #[test]
+    fn an_object_to_stand_on_is_set_down_toward_what_the_hands_reach_for_from_it() {
+        let lib = scenes::SceneLibrary::builtin().expect("scenes");
+        let task = lib
+            .task(&scenes::TaskId::parse("banana/default/grasp_banana").expect("id"))
+            .expect("task");
+        let src = "plan = {ch: list(seq) for ch, seq in get_initial_mode().items()}
+walk(plan, 2)
+append_mode(plan, left_ee=(21, 1), right_ee=(23, 1))
+append_mode(plan, box=())
+walk(plan, 3)
+append_mode(plan, box=(6, 2, 1))
+append_mode(plan, left_ee=(), right_ee=())
+append_mode(plan, left_ee=(20, 1), right_ee=(20, 1))
+append_mode(plan, right_sole=())
+append_mode(plan, right_sole=(20, 1))
+append_mode(plan, left_ee=(27, 1), right_ee=(29, 1))
+return plan
+";
+        let (plan, _) = evaluate(&task.scene, src, &Limits::default()).expect("runs");
+        let model = robots::g1::model();
+        let p = Problem::new(&task.scene, &model, layout(&plan.modes), Weights::default());
+        let state = warm_start(&p, &plan);
+        let table = task
+            .scene
+            .objects
+            .iter()
+            .find(|o| o.name == "table")
+            .expect("table");
+        let h = task.scene.objects[p.movables[0]].shape.half_extents();
+        // The table's far edge less the box's half size (the clamp's inset).
+        let far = table.xyz[0] + table.shape.half_extents()[0] - h[0].max(h[1]);
+        let placed = state.obj.last().expect("knots")[0];
+        assert!(
+            (placed[0] - far).abs() < 1e-9,
+            "box guessed at x {placed:?}, far edge {far}"
+        );
+    }
 }
