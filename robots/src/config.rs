@@ -46,6 +46,16 @@ pub fn standing(model: &Model, joints: &[f64]) -> Vec<f64> {
     q
 }
 
+/// Puts the base of `q` at `(x, y)` (height kept) with a level orientation of heading `yaw`.
+pub fn place_base(q: &mut [f64], x: f64, y: f64, yaw: f64) {
+    q[0] = x;
+    q[1] = y;
+    q[3] = (yaw / 2.0).cos();
+    q[4] = 0.0;
+    q[5] = 0.0;
+    q[6] = (yaw / 2.0).sin();
+}
+
 /// The nominal standing posture (side file `[nominal]`), soles on z = 0.
 pub fn nominal(model: &Model) -> Vec<f64> {
     standing(model, &model.nominal)

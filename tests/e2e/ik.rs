@@ -10,10 +10,15 @@ fn check_ik(file: &str) -> Value {
 
 /// `check PPP2 FILE --stage ik --json` plus `extra` arguments: the JSON verdict.
 fn check_ik_with(file: &str, extra: &[&str]) -> Value {
+    check_task(PPP2, file, extra)
+}
+
+/// `check TASK FILE --stage ik --json` plus `extra` arguments: the JSON verdict (exit 0).
+fn check_task(task: &str, file: &str, extra: &[&str]) -> Value {
     let p = fixture(file);
     let mut args = vec![
         "check",
-        PPP2,
+        task,
         p.to_str().unwrap(),
         "--stage",
         "ik",
@@ -85,16 +90,11 @@ fn stage_rules_leaves_ik_null() {
 /// the kinematic check does not run.
 #[test]
 fn climbing_without_the_box_stops_at_the_goal() {
-    let p = fixture("climb_table_box_without_box.py");
-    let out = motiondisco(&[
-        "check",
+    let v = check_task(
         "climb_table_box/default/on_table_with_box",
-        p.to_str().unwrap(),
-        "--stage",
-        "ik",
-        "--json",
-    ]);
-    let v: Value = serde_json::from_slice(&out.stdout).expect("json");
+        "climb_table_box_without_box.py",
+        &[],
+    );
     assert_eq!(v["band"], "goal");
     assert!((v["score"].as_f64().unwrap() - 2.0 / 3.0).abs() < 1e-12);
     assert!(v["ik"].is_null());
@@ -110,16 +110,11 @@ fn climbing_without_the_box_stops_at_the_goal() {
 /// it, which static rule 3 refuses before the kinematic check.
 #[test]
 fn stacking_in_the_wrong_order_breaks_rule_3() {
-    let p = fixture("box_stacking_wrong_order.py");
-    let out = motiondisco(&[
-        "check",
+    let v = check_task(
         "box_stacking/default/stack_three",
-        p.to_str().unwrap(),
-        "--stage",
-        "ik",
-        "--json",
-    ]);
-    let v: Value = serde_json::from_slice(&out.stdout).expect("json");
+        "box_stacking_wrong_order.py",
+        &[],
+    );
     assert_eq!(v["band"], "rules");
     assert_eq!(
         (

@@ -6,7 +6,7 @@ use scenes::scene::{ChannelKind, LEFT_EE, LEFT_SOLE, RIGHT_EE, RIGHT_SOLE};
 use scenes::{ContactPlan, ContactValue, ModeSource};
 
 use super::plan::KnotKind;
-use super::problem::{Problem, REST_GAP, State, object_pose};
+use super::problem::{Problem, REST_GAP, State, face_coords, object_pose};
 
 /// Horizontal distance from the pelvis to a grasp target, m.
 const REACH: f64 = 0.36;
@@ -322,11 +322,8 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
             }
         };
         let mut qk = robots::config::neutral(model);
-        qk[0] = b.x;
-        qk[1] = b.y;
+        robots::config::place_base(&mut qk, b.x, b.y, b.yaw);
         qk[2] = b.z;
-        qk[3] = (b.yaw / 2.0).cos();
-        qk[6] = (b.yaw / 2.0).sin();
         for j in 0..model.njoints() {
             qk[model.idx_q(j)] = model.nominal[j];
         }
@@ -425,12 +422,11 @@ fn initial_phases(p: &Problem, state: &State) -> Vec<Vec<f64>> {
                     }
                     None => (holder.trans, Vec3::x()),
                 };
-                let local = inv.act_point(&point);
+                let (local, yaw) = face_coords(&face, &inv, &point, &heading);
                 let on = clamp_into(local, face.center, face.u, face.v, face.half, 0.1);
                 let mut x = vec![on.x, on.y, on.z];
                 if p.scene.channels[ph.channel].kind == ChannelKind::Sole {
-                    let h = inv.rot * heading;
-                    x.push(h.dot(&face.v).atan2(h.dot(&face.u)));
+                    x.push(yaw);
                 }
                 out.push(x);
             }

@@ -103,7 +103,7 @@ fn attempt(
         None => guess::warm_start(&problem, plan),
     };
     let out = solve::solve(&problem, state, settings);
-    if std::env::var_os("MOTIONDISCO_IK_TRACE").is_some() {
+    if tracing() {
         trace_knots(&problem, &out.state, out.status, &out.rows);
     }
     Attempt {
@@ -113,6 +113,11 @@ fn attempt(
         layout,
         iterations: out.info.iterations,
     }
+}
+
+/// True when MOTIONDISCO_IK_TRACE is set: the solver then reports on stderr (for tuning).
+pub(crate) fn tracing() -> bool {
+    std::env::var_os("MOTIONDISCO_IK_TRACE").is_some()
 }
 
 /// With MOTIONDISCO_IK_TRACE set: where each knot of a finished solve puts the pelvis, the

@@ -87,6 +87,16 @@ pub struct Square {
 }
 
 /// An inequality row keeping two named bodies apart at knot `k`.
+/// A contact frame's point (world) in its face's holder frame and its heading (world x axis)
+/// as the angle from the face's `u` axis towards `v`: the coordinates of a sole's phase.
+pub fn face_coords(face: &FaceRef, holder_inv: &Se3, point: &Vec3, heading: &Vec3) -> (Vec3, f64) {
+    let h = holder_inv.rot * heading;
+    (
+        holder_inv.act_point(point),
+        h.dot(&face.v).atan2(h.dot(&face.u)),
+    )
+}
+
 /// Corners of a robot box within this distance of its nearest point become rows too, m.
 const CORNER_BAND: f64 = 0.002;
 
@@ -295,10 +305,8 @@ impl<'a> Problem<'a> {
             .map(|c| model.contacts.iter().position(|f| f.channel == c.name))
             .collect();
         let mut stance = robots::config::nominal(model);
-        stance[0] = scene.robot.base_xyz[0];
-        stance[1] = scene.robot.base_xyz[1];
-        stance[3] = (scene.robot.base_yaw / 2.0).cos();
-        stance[6] = (scene.robot.base_yaw / 2.0).sin();
+        let [x, y, _] = scene.robot.base_xyz;
+        robots::config::place_base(&mut stance, x, y, scene.robot.base_yaw);
         let mut data = robots::Data::new(model);
         robots::forward_kinematics(model, &mut data, &stance);
         let start_soles = scene
@@ -1066,8 +1074,7 @@ impl<'a> Problem<'a> {
                 continue;
             };
             let inv = self.holder_pose(state, 0, &face).inverse();
-            let at = inv.act_point(&pose.trans);
-            let heading = inv.rot * pose.rot.column(0).into_owned();
+            let (at, yaw) = face_coords(&face, &inv, &pose.trans, &pose.rot.column(0).into_owned());
             let now = Vec3::new(state.phase[p][0], state.phase[p][1], state.phase[p][2]);
             for axis in [face.u, face.v] {
                 rows.push(Row {
@@ -1077,7 +1084,6 @@ impl<'a> Problem<'a> {
                     label: label(),
                 });
             }
-            let yaw = heading.dot(&face.v).atan2(heading.dot(&face.u));
             let turn = state.phase[p][3] - yaw;
             rows.push(Row {
                 value: turn.sin().atan2(turn.cos()),

@@ -182,7 +182,7 @@ pub fn solve(p: &Problem, mut state: State, settings: &Settings) -> Outcome {
     let mut iterations = 0;
     let mut rejected = 0;
     // MOTIONDISCO_IK_TRACE=1 prints one line per iteration on stderr (for tuning).
-    let trace = std::env::var_os("MOTIONDISCO_IK_TRACE").is_some();
+    let trace = super::tracing();
     let mut status = Status::IterationLimit;
     while iterations < settings.max_iter {
         iterations += 1;

@@ -100,10 +100,8 @@ fn verify(id: &str, plan: &ContactPlan, r: &Report) {
     // Knot 0 is the scene's start: the soles where the nominal stance at the start base puts
     // them (the solver may not begin from a stance of its own choosing).
     let mut stance = robots::config::nominal(&model);
-    stance[0] = scene.robot.base_xyz[0];
-    stance[1] = scene.robot.base_xyz[1];
-    stance[3] = (scene.robot.base_yaw / 2.0).cos();
-    stance[6] = (scene.robot.base_yaw / 2.0).sin();
+    let [x, y, _] = scene.robot.base_xyz;
+    robots::config::place_base(&mut stance, x, y, scene.robot.base_yaw);
     let mut start = robots::Data::new(&model);
     robots::forward_kinematics(&model, &mut start, &stance);
     robots::forward_kinematics(&model, &mut data, &r.knots[0].q);
