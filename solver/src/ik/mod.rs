@@ -180,6 +180,8 @@ pub fn check(scene: &Scene, model: &Model, plan: &ContactPlan, settings: &Settin
     let (mut lo, mut hi) = (0usize, k);
     let mut best_feasible: Option<Attempt> = None;
     let mut failing = full;
+    // The feasible prefix the failing probe was warm-started from, if any.
+    let mut failing_from: Option<usize> = None;
     loop {
         while hi - lo > 1 {
             let mid = (lo + hi) / 2;
@@ -202,6 +204,7 @@ pub fn check(scene: &Scene, model: &Model, plan: &ContactPlan, settings: &Settin
                 lo = mid;
                 best_feasible = Some(a);
             } else {
+                failing_from = warm.is_some().then_some(lo);
                 hi = mid;
                 failing = a;
             }
@@ -211,6 +214,10 @@ pub fn check(scene: &Scene, model: &Model, plan: &ContactPlan, settings: &Settin
         let Some(b) = best_feasible.as_ref().filter(|_| lo > 0) else {
             break;
         };
+        // Already tried from exactly this prefix during the bisection.
+        if failing_from == Some(lo) {
+            break;
+        }
         let a = attempt(scene, model, plan, hi, settings, Some(&b.state));
         iterations += a.iterations;
         solves += 1;
@@ -218,6 +225,7 @@ pub fn check(scene: &Scene, model: &Model, plan: &ContactPlan, settings: &Settin
             failing = a;
             break;
         }
+        failing_from = None;
         if hi == k {
             return feasible(&a, iterations, solves);
         }

@@ -77,11 +77,24 @@ pub struct Outcome {
 /// Rejected steps in a row that count as a stall.
 const STALL: usize = 5;
 
+/// Iterations over which the violation, summed and largest, must fall by `PROGRESS`
+/// (relative) or count as stalled.
+const WINDOW: usize = 10;
+
+/// Relative fall of the violation expected over `WINDOW` iterations.
+const PROGRESS: f64 = 0.1;
+
 /// Joints closer than this to a limit (rad or m) get a limit row in the QP.
 const LIMIT_NEAR: f64 = 0.3;
 
 /// Inequality rows with more slack than this (m) are left out of the QP.
 const INACTIVE: f64 = 0.05;
+
+/// Below this largest violation the costs leave the QP and the merit: the steps become
+/// least-change (damped) steps onto the linearised constraints. Near the end the cost terms
+/// only pull along the constraint manifold, and that pull, not the constraints, is what made
+/// the L1 merit reject full steps (the Maratos effect).
+const RESTORE: f64 = 0.03;
 
 fn cost(costs: &[Square]) -> f64 {
     costs
@@ -181,23 +194,33 @@ pub fn solve(p: &Problem, mut state: State, settings: &Settings) -> Outcome {
     let (mut rows, mut costs) = p.linearize(&state);
     let mut iterations = 0;
     let mut rejected = 0;
+    // The violation `WINDOW` iterations ago (reset with ρ): accepted steps that only creep
+    // (damping climbing to keep them acceptable) are a stall too.
+    let mut window = (0, violation(p, &rows), max_violation(&rows));
     // MOTIONDISCO_IK_TRACE=1 prints one line per iteration on stderr (for tuning).
     let trace = super::tracing();
     let mut status = Status::IterationLimit;
     while iterations < settings.max_iter {
         iterations += 1;
-        let merit = cost(&costs) + rho * violation(p, &rows);
+        let restoring = max_violation(&rows) < RESTORE;
+        let merit_of = |rows: &[Row], costs: &[Square]| {
+            let c = if restoring { 0.0 } else { cost(costs) };
+            c + rho * violation(p, rows)
+        };
+        let merit = merit_of(&rows, &costs);
+        let model_costs: &[Square] = if restoring { &[] } else { &costs };
         let tq = Instant::now();
-        let qp = build_qp(p, &state, &rows, &costs, rho, damping);
+        let qp = build_qp(p, &state, &rows, model_costs, rho, damping);
         let (qs, sol) = qp.solve(settings.qp_iter);
         if trace {
             eprintln!(
-                "ik iter {iterations}: rows {} vars {} qp {:.1} ms rho {rho} damping {damping:.1e} violation sum {:.4} max {:.4}",
+                "ik iter {iterations}: rows {} vars {} qp {:.1} ms rho {rho} damping {damping:.1e} violation sum {:.4} max {:.4}{}",
                 rows.len(),
                 qp.n(),
                 tq.elapsed().as_secs_f64() * 1e3,
                 violation(p, &rows),
-                max_violation(&rows)
+                max_violation(&rows),
+                if restoring { " restoring" } else { "" }
             );
         }
         if qs != QpStatus::Solved {
@@ -209,7 +232,7 @@ pub fn solve(p: &Problem, mut state: State, settings: &Settings) -> Outcome {
             break;
         }
         let d = &sol[..p.vars.n];
-        let predicted = merit - model_merit(p, &rows, &costs, rho, d);
+        let predicted = merit - model_merit(p, &rows, model_costs, rho, d);
         let step_norm = d.iter().fold(0.0f64, |a, x| a.max(x.abs()));
         // Backtrack along the QP step before damping harder: a linearisation costs a few
         // milliseconds, a QP tens.
@@ -218,7 +241,7 @@ pub fn solve(p: &Problem, mut state: State, settings: &Settings) -> Outcome {
             for alpha in [1.0, 0.5, 0.25] {
                 let trial = p.step(&state, d, alpha);
                 let (trial_rows, trial_costs) = p.linearize(&trial);
-                let trial_merit = cost(&trial_costs) + rho * violation(p, &trial_rows);
+                let trial_merit = merit_of(&trial_rows, &trial_costs);
                 // The model is convex along the step, so α·predicted bounds its decrease.
                 if merit - trial_merit >= 0.1 * alpha * predicted {
                     state = trial;
@@ -244,7 +267,14 @@ pub fn solve(p: &Problem, mut state: State, settings: &Settings) -> Outcome {
         // Stalled: a negligible step, or five rejections in a row (the model no longer
         // predicts the merit, so more damping only shrinks the step).
         let small = step_norm < 1e-5 || predicted.abs() < 1e-7 * (1.0 + merit);
-        if small || rejected >= STALL || damping > 1e5 {
+        let mut creeping = false;
+        if iterations - window.0 >= WINDOW {
+            let (sum, max) = (violation(p, &rows), max_violation(&rows));
+            creeping = sum > (1.0 - PROGRESS) * window.1 || max > (1.0 - PROGRESS) * window.2;
+            window = (iterations, sum, max);
+        }
+        if small || creeping || rejected >= STALL || damping > 1e5 {
+            window = (iterations, violation(p, &rows), max_violation(&rows));
             rejected = 0;
             if max_violation(&rows) <= settings.tol {
                 status = Status::Feasible;
