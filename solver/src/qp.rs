@@ -105,10 +105,11 @@ impl Qp {
             .verbose(false)
             .max_iter(max_iter)
             .presolve_enable(false)
-            // SQP steps need a few digits, not eight.
-            .tol_gap_abs(1e-6)
-            .tol_gap_rel(1e-6)
-            .tol_feas(1e-6)
+            // SQP steps need a few digits, not eight: 1e-6 took a third more interior-point
+            // iterations and a third more time over the bench, for the same verdicts.
+            .tol_gap_abs(1e-4)
+            .tol_gap_rel(1e-4)
+            .tol_feas(1e-5)
             // Refinement cost a quarter of the solve time and changed no SQP step measurably.
             .iterative_refinement_enable(false)
             .build()
@@ -170,7 +171,7 @@ mod tests {
         let (status, x) = qp.solve(50);
         assert_eq!(status, QpStatus::Solved);
         assert!(
-            (x[0] - 0.6).abs() < 1e-6 && (x[1] + 0.1).abs() < 1e-6,
+            (x[0] - 0.6).abs() < 1e-4 && (x[1] + 0.1).abs() < 1e-4,
             "{x:?}"
         );
     }

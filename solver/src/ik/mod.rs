@@ -286,7 +286,8 @@ fn knots_out(scene: &Scene, a: &Attempt) -> Vec<KnotOut> {
         .collect()
 }
 
-/// The worst violated row at the failing mode (its switch or interior knot), else anywhere.
+/// The worst violated row of a contact the failing mode makes, else of the failing mode
+/// (its switch or interior knot), else anywhere.
 fn cause_of(
     scene: &Scene,
     model: &Model,
@@ -294,16 +295,25 @@ fn cause_of(
     a: &Attempt,
     failed: usize,
 ) -> (Cause, bool) {
-    // The worst row of the failing mode (its switch or interior knot) when it is violated
-    // beyond tolerance; else the worst anywhere (the solver may push the violation elsewhere).
+    // Which of the mode's rows carries the violation is the local solver's choice (it may
+    // let go of the held box rather than leave the box off the table), so the contact the
+    // mode makes is named first: that is the change the plan asked for.
     let tol = Settings::default().tol;
     let in_mode = |r: &&Row| a.layout.knots[r.label.knot].mode == failed && r.violation() > tol;
+    let made = |r: &&Row| {
+        in_mode(r)
+            && r.label
+                .channel
+                .is_some_and(|c| a.layout.changes_at(r.label.knot, c))
+    };
     let worst = |it: &mut dyn Iterator<Item = &Row>| {
         it.filter(|r| r.violation() > 0.0)
             .max_by(|x, y| x.violation().total_cmp(&y.violation()))
             .cloned()
     };
-    let row = worst(&mut a.rows.iter().filter(in_mode)).or_else(|| worst(&mut a.rows.iter()));
+    let row = worst(&mut a.rows.iter().filter(made))
+        .or_else(|| worst(&mut a.rows.iter().filter(in_mode)))
+        .or_else(|| worst(&mut a.rows.iter()));
     let Some(row) = row else {
         let text = "the solver could not bring the constraints within tolerance".to_string();
         return (

@@ -49,6 +49,22 @@ pub struct Layout {
     pub knot_phase: Vec<Vec<Option<usize>>>,
 }
 
+impl Layout {
+    /// Whether `channel`'s value at knot `k` differs from its value inside the mode before
+    /// (the contact is made, changed or lifted in knot `k`'s mode); false in mode 0.
+    pub fn changes_at(&self, k: usize, channel: usize) -> bool {
+        let knot = &self.knots[k];
+        if knot.mode == 0 {
+            return false;
+        }
+        self.knots
+            .iter()
+            .rev()
+            .find(|b| b.mode == knot.mode - 1 && b.kind == KnotKind::Interior)
+            .is_some_and(|b| b.values[channel] != knot.values[channel])
+    }
+}
+
 /// The value of a channel at the switch between two modes.
 fn switch_value(a: ContactValue, b: ContactValue) -> ContactValue {
     match (a.is_free(), b.is_free()) {

@@ -352,19 +352,11 @@ impl<'a> Problem<'a> {
         let (Some(m), Some(c)) = (self.soft_mode, r.label.channel) else {
             return 1.0;
         };
-        let knot = &self.layout.knots[r.label.knot];
-        if knot.mode != m || m == 0 {
-            return 1.0;
-        }
-        let before = self
-            .layout
-            .knots
-            .iter()
-            .rev()
-            .find(|k| k.mode == m - 1 && k.kind == super::plan::KnotKind::Interior);
-        match before {
-            Some(b) if b.values[c] != knot.values[c] => 0.1,
-            _ => 1.0,
+        let k = r.label.knot;
+        if self.layout.knots[k].mode == m && self.layout.changes_at(k, c) {
+            0.1
+        } else {
+            1.0
         }
     }
 
