@@ -45,11 +45,22 @@ fn reach_from_atop(p: &Problem, plan: &ContactPlan, k: usize, o: usize) -> Optio
             .and_then(|e| scene.feature(e))
             .is_some_and(|f| f.object == o)
     };
-    let atop = (k + 1..plan.modes.len()).find(|&m| {
-        [LEFT_SOLE, RIGHT_SOLE]
+    let lifted = |m: usize| {
+        scene
+            .channels
             .iter()
-            .any(|&c| on_o(plan.modes[m].values[c]))
-    })?;
+            .position(|ch| ch.kind == ChannelKind::Object(o))
+            .is_some_and(|c| plan.modes[m].values[c].is_free())
+    };
+    // The first mode a sole stands on it, unless it is picked up again before that (then
+    // this placement is not the one stood on).
+    let atop = (k + 1..plan.modes.len())
+        .take_while(|&m| !lifted(m))
+        .find(|&m| {
+            [LEFT_SOLE, RIGHT_SOLE]
+                .iter()
+                .any(|&c| on_o(plan.modes[m].values[c]))
+        })?;
     plan.modes[atop..].iter().find_map(|m| {
         let faces: Vec<Vec3> = [LEFT_EE, RIGHT_EE]
             .iter()
@@ -106,13 +117,17 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
                 && let Some(f) = scene.feature(env_id)
             {
                 let o = &scene.objects[f.object];
-                let t = o.top_z();
+                // A movable object stands where the plan has put it by now.
+                let moved = p.slot_of[f.object].map_or(Vec3::zeros(), |ss| {
+                    Vec3::new(obj[ss][0], obj[ss][1], obj[ss][2]) - Vec3::from(o.xyz)
+                });
+                let t = o.top_z() + moved.z;
                 top = top.max(t);
                 let r = o.rect(f.face);
                 let into = |inset: f64| {
                     clamp_into(
                         Vec3::new(prev.x, prev.y, t),
-                        Vec3::from(r.center),
+                        Vec3::from(r.center) + moved,
                         Vec3::from(r.u),
                         Vec3::from(r.v),
                         r.half,
@@ -453,28 +468,38 @@ mod tests {
     use crate::ik::problem::Weights;
     use scenes::program::{Limits, evaluate};
 
-    /// The box that the robot will stand on to reach the banana is guessed set down on the
-    /// table as near the shelf as the table top allows, not where it was carried to.
-    #[test]
-    fn an_object_to_stand_on_is_set_down_toward_what_the_hands_reach_for_from_it() {
+    /// The banana task.
+    fn banana() -> scenes::Task {
         let lib = scenes::SceneLibrary::builtin().expect("scenes");
-        let task = lib
-            .task(&scenes::TaskId::parse("banana/default/grasp_banana").expect("id"))
-            .expect("task");
-        let src = "plan = {ch: list(seq) for ch, seq in get_initial_mode().items()}
+        lib.task(&scenes::TaskId::parse("banana/default/grasp_banana").expect("id"))
+            .expect("task")
+    }
+
+    /// The start of every banana plan: two steps to the box, grasp, lift, three steps to the
+    /// table, set it on the table top, release.
+    const BANANA_BOX_ON_TABLE: &str =
+        "plan = {ch: list(seq) for ch, seq in get_initial_mode().items()}
 walk(plan, 2)
 append_mode(plan, left_ee=(21, 1), right_ee=(23, 1))
 append_mode(plan, box=())
 walk(plan, 3)
 append_mode(plan, box=(6, 2, 1))
 append_mode(plan, left_ee=(), right_ee=())
-append_mode(plan, left_ee=(20, 1), right_ee=(20, 1))
+";
+
+    /// The box that the robot will stand on to reach the banana is guessed set down on the
+    /// table as near the shelf as the table top allows, not where it was carried to.
+    #[test]
+    fn an_object_to_stand_on_is_set_down_toward_what_the_hands_reach_for_from_it() {
+        let task = banana();
+        let src = BANANA_BOX_ON_TABLE.to_string()
+            + "append_mode(plan, left_ee=(20, 1), right_ee=(20, 1))
 append_mode(plan, right_sole=())
 append_mode(plan, right_sole=(20, 1))
 append_mode(plan, left_ee=(27, 1), right_ee=(29, 1))
 return plan
 ";
-        let (plan, _) = evaluate(&task.scene, src, &Limits::default()).expect("runs");
+        let (plan, _) = evaluate(&task.scene, &src, &Limits::default()).expect("runs");
         let model = robots::g1::model();
         let p = Problem::new(&task.scene, &model, layout(&plan.modes), Weights::default());
         let state = warm_start(&p, &plan);
@@ -492,5 +517,90 @@ return plan
             (placed[0] - far).abs() < 1e-9,
             "box guessed at x {placed:?}, far edge {far}"
         );
+        // A sole on the box's top puts the pelvis over the box where it now stands, not where
+        // the scene first had it (x -0.45, y 0.55).
+        let right = task
+            .scene
+            .channels
+            .iter()
+            .position(|c| c.name == "right_sole")
+            .expect("right_sole");
+        // Interior knots: a switch knot sits between the stances of its two modes.
+        let on_box: Vec<usize> = (0..p.layout.knots.len())
+            .filter(|&k| {
+                let kn = &p.layout.knots[k];
+                kn.kind == crate::ik::plan::KnotKind::Interior
+                    && kn.values[right] == ContactValue::Env { env_id: 20 }
+            })
+            .collect();
+        assert!(!on_box.is_empty());
+        for k in on_box {
+            let (q, b) = (&state.q[k], state.obj[k][0]);
+            assert!(
+                (q[0] - b[0]).abs() <= h[0] && (q[1] - b[1]).abs() <= h[1],
+                "knot {k}: pelvis at ({:.2}, {:.2}), box at ({:.2}, {:.2})",
+                q[0],
+                q[1],
+                b[0],
+                b[1]
+            );
+        }
+    }
+
+    #[test]
+    fn only_the_placement_stood_on_is_aimed_at_what_the_hands_reach_for() {
+        let task = banana();
+        // The box is set on the table, picked up again from the table top and set down once
+        // more, then stood on to reach the banana.
+        let src = BANANA_BOX_ON_TABLE.to_string()
+            + "append_mode(plan, right_sole=())
+append_mode(plan, right_sole=(2, 1))
+append_mode(plan, left_sole=())
+append_mode(plan, left_sole=(2, 1))
+append_mode(plan, left_ee=(21, 1), right_ee=(23, 1))
+append_mode(plan, box=())
+walk(plan, 1)
+append_mode(plan, box=(6, 2, 1))
+append_mode(plan, left_ee=(), right_ee=())
+append_mode(plan, right_sole=())
+append_mode(plan, right_sole=(20, 1))
+append_mode(plan, left_ee=(27, 1), right_ee=(29, 1))
+return plan
+";
+        let (plan, _) = evaluate(&task.scene, &src, &Limits::default()).expect("runs");
+        let model = robots::g1::model();
+        let p = Problem::new(&task.scene, &model, layout(&plan.modes), Weights::default());
+        let state = warm_start(&p, &plan);
+        let c = task
+            .scene
+            .channels
+            .iter()
+            .position(|ch| ch.kind == ChannelKind::Object(p.movables[0]))
+            .expect("box channel");
+        // Where each placement sets the box: the interior knot of each mode that places it.
+        let placed: Vec<f64> = (1..plan.modes.len())
+            .filter(|&m| {
+                plan.modes[m - 1].values[c].is_free() && !plan.modes[m].values[c].is_free()
+            })
+            .filter_map(|m| {
+                p.layout
+                    .knots
+                    .iter()
+                    .position(|kn| kn.mode == m && kn.kind == crate::ik::plan::KnotKind::Interior)
+            })
+            .map(|k| state.obj[k][0][0])
+            .collect();
+        let table = task
+            .scene
+            .objects
+            .iter()
+            .find(|o| o.name == "table")
+            .expect("table");
+        let far = table.xyz[0] + table.shape.half_extents()[0] - 0.2;
+        assert_eq!(placed.len(), 2);
+        // The first is lifted again before anyone stands on it: set down near the robot, on
+        // the table's near half; the second, stood on, at the far edge toward the banana.
+        assert!(placed[0] < table.xyz[0], "{placed:?}");
+        assert!((placed[1] - far).abs() < 1e-9, "{placed:?}, far edge {far}");
     }
 }
