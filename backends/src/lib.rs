@@ -1,8 +1,10 @@
 //! Proposal backends (DESIGN.md section 10): one async trait over hosted APIs (Anthropic,
-//! OpenAI), local servers speaking OpenAI's format, replay and record files and plugins.
+//! OpenAI), local servers speaking OpenAI's format, replay and record files, plugins, and
+//! the builtin planner that needs no LLM.
 #![warn(missing_docs)]
 
 pub mod backend;
+pub mod builtin;
 pub mod http;
 pub mod meter;
 pub mod plugin;

@@ -11,6 +11,8 @@ use crate::replay::{Recorder, Replay};
 /// A backend kind as `--backend` names it.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Spec {
+    /// `builtin`: the template planner, no LLM.
+    Builtin,
     /// `anthropic`: the Messages API.
     Anthropic,
     /// `openai`: chat completions (hosted, or a local server through `--base-url`).
@@ -23,10 +25,10 @@ pub enum Spec {
     Plugin(PathBuf),
 }
 
-const KINDS: &str = "anthropic, openai, replay:FILE, record:FILE, plugin:LIB";
+const KINDS: &str = "builtin, anthropic, openai, replay:FILE, record:FILE, plugin:LIB";
 
 impl Spec {
-    /// Parses `anthropic`, `openai`, `replay:FILE`, `record:FILE`, `plugin:LIB`.
+    /// Parses `builtin`, `anthropic`, `openai`, `replay:FILE`, `record:FILE`, `plugin:LIB`.
     pub fn parse(s: &str) -> Result<Spec, Error> {
         let path = |p: &str, kind: &str| {
             if p.is_empty() {
@@ -38,6 +40,7 @@ impl Spec {
             }
         };
         match s.split_once(':') {
+            None if s == "builtin" => Ok(Spec::Builtin),
             None if s == "anthropic" => Ok(Spec::Anthropic),
             None if s == "openai" => Ok(Spec::OpenAi),
             Some(("replay", p)) => path(p, "replay").map(Spec::Replay),
@@ -69,6 +72,9 @@ pub struct Options {
     pub anthropic_key: Option<Secret>,
     /// OPENAI_API_KEY.
     pub openai_key: Option<Secret>,
+    /// The scenes the builtin planner looks tasks up in (`--scenes DIR` included); `None`:
+    /// the benchmark scenes.
+    pub library: Option<scenes::SceneLibrary>,
 }
 
 impl Options {
@@ -110,6 +116,14 @@ pub fn open(spec: &Spec, o: &Options) -> Result<Arc<dyn Backend>, Error> {
         })?))
     };
     match spec {
+        Spec::Builtin => {
+            let library = match &o.library {
+                Some(l) => l.clone(),
+                None => scenes::SceneLibrary::builtin()
+                    .map_err(|e| Error::Config(format!("builtin: the scene library: {e}")))?,
+            };
+            Ok(Arc::new(crate::builtin::Builtin::new(library)))
+        }
         Spec::Anthropic => http(Api::Anthropic, &o.anthropic_key),
         Spec::OpenAi => http(Api::OpenAi, &o.openai_key),
         Spec::Replay(f) => Ok(Arc::new(Replay::open(f, o.model.as_deref())?)),
@@ -139,6 +153,7 @@ mod tests {
     #[test]
     fn kinds_parse_and_bad_ones_are_named() {
         assert_eq!(Spec::parse("anthropic").unwrap(), Spec::Anthropic);
+        assert_eq!(Spec::parse("builtin").unwrap(), Spec::Builtin);
         assert_eq!(
             Spec::parse("replay:a/b.jsonl").unwrap(),
             Spec::Replay("a/b.jsonl".into())
@@ -169,6 +184,10 @@ mod tests {
             ..Options::default()
         };
         assert!(open(&Spec::OpenAi, &local).is_ok());
+        let Ok(b) = open(&Spec::Builtin, &o) else {
+            panic!("builtin opens with no key or network")
+        };
+        assert_eq!(b.model(), crate::builtin::MODEL);
         let e = open(&Spec::Record("x.jsonl".into()), &o)
             .err()
             .unwrap()

@@ -2,6 +2,8 @@
 
 use std::time::Duration;
 
+use scenes::variation::SplitMix64;
+
 /// Retries, backoff and timeouts of an HTTP backend.
 #[derive(Clone, Debug)]
 pub struct RetrySettings {
@@ -29,21 +31,13 @@ impl Default for RetrySettings {
     }
 }
 
-/// splitmix64: a deterministic stream for the jitter (the seed, not the clock, decides it).
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 /// The wait before retry `attempt` (0-based): base·2^attempt capped at the maximum, times a
 /// jitter in [0.5, 1) so that concurrent searches do not retry in lockstep.
 pub fn backoff_delay(s: &RetrySettings, attempt: u32, seed: u64) -> Duration {
     let exp = (s.base_delay.as_secs_f64() * 2f64.powi(attempt.min(30) as i32))
         .min(s.max_delay.as_secs_f64());
-    let u = (mix(seed ^ u64::from(attempt).wrapping_mul(0x2545_F491_4F6C_DD1D)) >> 11) as f64
-        / (1u64 << 53) as f64;
+    // The seed, not the clock, decides the jitter.
+    let u = SplitMix64::new(seed ^ u64::from(attempt).wrapping_mul(0x2545_F491_4F6C_DD1D)).unit();
     Duration::from_secs_f64(exp * (0.5 + 0.5 * u))
 }
 

@@ -1,0 +1,228 @@
+//! `builtin`: no LLM. The template planner writes the root's program from the scene and the
+//! goal; children are structural mutations of their parent driven by its feedback. The
+//! replies look like an LLM's (a one-line plan, then a ```python fence), so the search treats
+//! them alike. Deterministic under the request's seed.
+
+pub mod mutate;
+pub mod planner;
+
+use scenes::{SceneLibrary, TaskId};
+
+use crate::backend::{Backend, BoxFuture, Counters, Error, Event, Stats};
+use crate::types::{Purpose, Request, Response, Usage};
+use mutate::{Rng, mutate};
+use planner::{Draft, Planner, Step};
+
+/// The builtin backend's model id.
+pub const MODEL: &str = "builtin-planner/1";
+
+/// The builtin backend over a scene library.
+pub struct Builtin {
+    library: SceneLibrary,
+    counters: Counters,
+}
+
+impl Builtin {
+    /// A builtin backend that looks tasks up in `library`.
+    pub fn new(library: SceneLibrary) -> Self {
+        Builtin {
+            library,
+            counters: Counters::default(),
+        }
+    }
+
+    /// The reply text to `r` (what `complete` returns, without the async wrapper).
+    pub fn answer(&self, r: &Request) -> Result<String, Error> {
+        let id = TaskId::parse(&r.task)
+            .map_err(|e| Error::Config(format!("builtin: task {:?}: {e}", r.task)))?;
+        let task = self
+            .library
+            .task(&id)
+            .map_err(|e| Error::Config(format!("builtin: {e}")))?;
+        let scene = &task.scene;
+        let draft = || Planner::new(scene, task.goal()).plan();
+        let mut rng = Rng::new(r.seed);
+        match &r.purpose {
+            Purpose::Judge => Ok("NOVEL".into()),
+            Purpose::Other => Err(Error::Unsupported("free-form requests".into())),
+            Purpose::Propose {
+                mutation,
+                parent,
+                parent_score,
+                parent_feedback,
+                other,
+            } => {
+                // The root, and any parent that does not meet the goal yet (the goal band),
+                // get the template plan; full rewrites get it with jittered step counts.
+                if parent.trim().is_empty() || *parent_score < 1.0 {
+                    return Ok(draft().reply(scene));
+                }
+                match mutation.as_str() {
+                    "full" => {
+                        let mut d = draft();
+                        jitter(&mut d, &mut rng);
+                        Ok(d.reply(scene))
+                    }
+                    "crossover" => Ok(crossover(parent, other.as_deref(), &mut rng)),
+                    _ => {
+                        let m = mutate(parent, parent_feedback, &mut rng);
+                        Ok(m.map_or_else(
+                            || draft().reply(scene),
+                            |m| format!("Change: {}.\n\n```python\n{}```\n", m.note, m.program),
+                        ))
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// One step more or less on about a third of the walks.
+fn jitter(d: &mut Draft, rng: &mut Rng) {
+    for s in &mut d.steps {
+        if let Step::Walk(n) = s
+            && rng.below(3) == 0
+        {
+            *n = if rng.below(2) == 0 || *n == 1 {
+                *n + 1
+            } else {
+                *n - 1
+            };
+        }
+    }
+    d.summary.push("step counts varied".into());
+}
+
+/// Step counts of `other` taken into `parent` where both have a walk at the same place in
+/// their evolve blocks (same number of walks), one walk at a time chosen by the seed.
+fn crossover(parent: &str, other: Option<&str>, rng: &mut Rng) -> String {
+    let walks = |s: &str| -> Vec<(usize, String)> {
+        s.lines()
+            .enumerate()
+            .filter(|(_, l)| l.trim_start().starts_with("walk(plan,"))
+            .map(|(i, l)| (i, l.to_string()))
+            .collect()
+    };
+    let mut lines: Vec<String> = parent.lines().map(str::to_string).collect();
+    let mut note = "parent kept (no matching walks)".to_string();
+    if let Some(o) = other {
+        let (a, b) = (walks(parent), walks(o));
+        if a.len() == b.len() && !a.is_empty() {
+            let mut taken = 0;
+            for ((i, _), (_, l)) in a.iter().zip(&b) {
+                if rng.below(2) == 0 {
+                    lines[*i] = l.clone();
+                    taken += 1;
+                }
+            }
+            note = format!("{taken} of {} walk lengths from the other parent", a.len());
+        }
+    }
+    let mut program = lines.join("\n");
+    program.push('\n');
+    format!("Crossover: {note}.\n\n```python\n{program}```\n")
+}
+
+impl Backend for Builtin {
+    fn model(&self) -> String {
+        MODEL.into()
+    }
+
+    fn complete<'a>(&'a self, request: &'a Request) -> BoxFuture<'a, Result<Response, Error>> {
+        Box::pin(async move {
+            self.counters.count(Event::Call);
+            let r = self.answer(request).map(|text| Response {
+                text,
+                model: MODEL.into(),
+                usage: Usage::default(),
+                cost_usd: 0.0,
+                latency_s: 0.0,
+                retries: 0,
+            });
+            self.counters.completion(&r);
+            r
+        })
+    }
+
+    fn embed<'a>(&'a self, _texts: &'a [String]) -> BoxFuture<'a, Result<Vec<Vec<f32>>, Error>> {
+        Box::pin(async { Err(Error::Unsupported("embeddings".into())) })
+    }
+
+    fn stats(&self) -> Stats {
+        self.counters.snapshot()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use scenes::program::{Limits, evaluate};
+
+    fn request(task: &str, purpose: Purpose, seed: u64) -> Request {
+        Request {
+            system: String::new(),
+            messages: vec![crate::types::Message::user("plan")],
+            max_tokens: 4096,
+            temperature: 1.0,
+            tag: "0".into(),
+            task: task.into(),
+            purpose,
+            seed,
+        }
+    }
+
+    fn root() -> Purpose {
+        Purpose::Propose {
+            mutation: "full".into(),
+            parent: String::new(),
+            parent_score: 0.0,
+            parent_feedback: String::new(),
+            other: None,
+        }
+    }
+
+    /// The program inside the reply's fence.
+    fn fenced(text: &str) -> &str {
+        let start = text.find("```python\n").expect("fence") + 10;
+        let end = text[start..].find("```").expect("closing fence") + start;
+        &text[start..end]
+    }
+
+    #[tokio::test]
+    async fn root_plans_run_keep_the_rules_and_meet_every_goal() {
+        let lib = SceneLibrary::builtin().expect("scenes");
+        let b = Builtin::new(lib.clone());
+        let mut report = Vec::new();
+        for id in lib.default_tasks() {
+            let task = lib.task(&id).expect("task");
+            let r = b
+                .complete(&request(&id.to_string(), root(), 7))
+                .await
+                .expect("reply");
+            let program = fenced(&r.text);
+            let (plan, _) = evaluate(&task.scene, program, &Limits::default())
+                .unwrap_or_else(|e| panic!("{id}: {e:?}\n{program}"));
+            let broken = scenes::rules::check(&task.scene, &plan);
+            assert!(broken.is_empty(), "{id}: {broken:?}\n{program}");
+            let last = plan.modes.last().expect("modes");
+            let (k, n) = task.goal().progress(last);
+            assert_eq!(k, n, "{id}: goal {k}/{n}\n{program}");
+            report.push(format!("{id}: {} modes", plan.modes.len()));
+        }
+        assert_eq!(report.len(), 8, "{report:?}");
+        // Deterministic: the same request gives the same reply.
+        let id = "parkour_pick_place_2/default/place_box_on_table";
+        let a = b
+            .complete(&request(id, root(), 3))
+            .await
+            .expect("reply")
+            .text;
+        assert_eq!(
+            a,
+            b.complete(&request(id, root(), 3))
+                .await
+                .expect("reply")
+                .text
+        );
+    }
+}

@@ -1,0 +1,289 @@
+//! Structural mutations of a plan program, driven by the parent's feedback: step counts,
+//! hand-assisted step-ups, the face pair of a grasp. They edit the program's text, so they
+//! apply to any parent, builtin-written or not.
+
+use std::fmt::Write;
+
+use scenes::variation::SplitMix64;
+
+/// The builtin's only randomness, seeded by the search (the scenes' SplitMix64).
+pub struct Rng(SplitMix64);
+
+impl Rng {
+    /// A stream from `seed`.
+    pub fn new(seed: u64) -> Self {
+        Rng(SplitMix64::new(seed))
+    }
+
+    /// Uniform in 0..n (0 when n is 0).
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.0.next_u64() % n.max(1) as u64) as usize
+    }
+}
+
+/// The program's lines, with the range of the evolve block (all lines when it has none).
+fn block(src: &str) -> (Vec<String>, usize, usize) {
+    let lines: Vec<String> = src.lines().map(str::to_string).collect();
+    let start = lines
+        .iter()
+        .position(|l| l.contains("EVOLVE-BLOCK-START"))
+        .map_or(0, |i| i + 1);
+    let end = lines
+        .iter()
+        .position(|l| l.contains("EVOLVE-BLOCK-END"))
+        .unwrap_or(lines.len());
+    (lines, start, end.max(start))
+}
+
+/// `n` of a `walk(plan, n)` line.
+fn walk_steps(line: &str) -> Option<u32> {
+    let t = line.trim();
+    let inner = t.strip_prefix("walk(plan,")?.strip_suffix(')')?;
+    inner.trim().parse().ok()
+}
+
+fn indent(line: &str) -> &str {
+    &line[..line.len() - line.trim_start().len()]
+}
+
+/// The 1-based line the feedback blames ("... at line 10)"), if it says.
+fn blamed_line(feedback: &str) -> Option<usize> {
+    let i = feedback.rfind(" at line ")?;
+    let digits: String = feedback[i + 9..]
+        .chars()
+        .take_while(char::is_ascii_digit)
+        .collect();
+    digits.parse().ok()
+}
+
+/// What a mutation did, for the reply's first line.
+pub struct Mutation {
+    /// The new program.
+    pub program: String,
+    /// One line on the change.
+    pub note: String,
+}
+
+/// One structural change of `parent` that its `feedback` suggests (or a random one when the
+/// feedback names nothing to act on).
+pub fn mutate(parent: &str, feedback: &str, rng: &mut Rng) -> Option<Mutation> {
+    let (mut lines, start, end) = block(parent);
+    let walks: Vec<usize> = (start..end)
+        .filter(|&i| walk_steps(&lines[i]).is_some())
+        .collect();
+    let blamed = blamed_line(feedback).map(|l| l.saturating_sub(1));
+    let f = feedback.to_ascii_lowercase();
+    // The walk that brought the robot to the failing mode.
+    let before = blamed.and_then(|b| walks.iter().rev().find(|&&w| w <= b).copied());
+    // "Over its edge": a palm or sole short of the face it is meant to be on.
+    let short = f.contains("short")
+        || f.contains("cannot reach")
+        || f.contains("out of reach")
+        || f.contains("over its edge");
+    let collides = f.contains("collid") || f.contains("too close");
+    let mut choice = rng.below(4);
+    if short || collides {
+        choice = 0;
+    }
+    match (
+        choice,
+        before.or_else(|| walks.get(rng.below(walks.len())).copied()),
+    ) {
+        (0 | 1, Some(w)) => {
+            let n = walk_steps(&lines[w])?;
+            let up = if collides {
+                false
+            } else if short {
+                true
+            } else {
+                rng.below(2) == 0 || n == 1
+            };
+            let m = if up { n + 1 } else { n - 1 };
+            let ind = indent(&lines[w]).to_string();
+            lines[w] = format!("{ind}walk(plan, {m})");
+            let note = format!("walk of {n} steps at line {} now {m}", w + 1);
+            if m == 0 {
+                lines.remove(w);
+            }
+            Some(Mutation {
+                program: join(&lines),
+                note,
+            })
+        }
+        (2, _) => toggle_assist(&mut lines, start, end, rng).map(|note| Mutation {
+            program: join(&lines),
+            note,
+        }),
+        _ => swap_hands(&mut lines, start, end, rng).map(|note| Mutation {
+            program: join(&lines),
+            note,
+        }),
+    }
+    .or_else(|| {
+        // Nothing of that kind to change: a walk of one more step before the blamed line.
+        let (mut lines, start, _) = block(parent);
+        let at = blamed.unwrap_or(start).clamp(start, lines.len());
+        let ind = lines.get(at).map_or("", |l| indent(l)).to_string();
+        lines.insert(at, format!("{ind}walk(plan, 1)"));
+        Some(Mutation {
+            program: join(&lines),
+            note: format!("one step walked before line {}", at + 1),
+        })
+    })
+}
+
+fn join(lines: &[String]) -> String {
+    let mut s = String::new();
+    for l in lines {
+        let _ = writeln!(s, "{l}");
+    }
+    s
+}
+
+/// Adds both palms on the destination around a step-up that has none, or removes them from
+/// one that has.
+fn toggle_assist(
+    lines: &mut Vec<String>,
+    start: usize,
+    end: usize,
+    rng: &mut Rng,
+) -> Option<String> {
+    // A step-up starts with `right_sole=()` followed by `right_sole=(E, 1)`.
+    let ups: Vec<usize> = (start..end.saturating_sub(1))
+        .filter(|&i| {
+            lines[i].contains("append_mode(plan, right_sole=())")
+                && lines[i + 1].contains("append_mode(plan, right_sole=(")
+        })
+        .collect();
+    let &i = ups.get(rng.below(ups.len()))?;
+    let target = lines[i + 1]
+        .split("right_sole=(")
+        .nth(1)?
+        .split(')')
+        .next()?
+        .to_string();
+    let ind = indent(&lines[i]).to_string();
+    let assisted =
+        i > 0 && lines[i - 1].contains("left_ee=(") && lines[i - 1].contains("right_ee=(");
+    if assisted {
+        lines.remove(i - 1);
+        // The release after the left step (right_sole up, right down, left up, left down).
+        let after = i - 1 + 4;
+        if after < lines.len() && lines[after].contains("left_ee=(), right_ee=()") {
+            lines.remove(after);
+        }
+        Some(format!(
+            "palms no longer on the surface for the step-up at line {}",
+            i + 1
+        ))
+    } else {
+        lines.insert(
+            i,
+            format!("{ind}append_mode(plan, left_ee=({target}), right_ee=({target}))"),
+        );
+        let after = (i + 5).min(lines.len());
+        lines.insert(
+            after,
+            format!("{ind}append_mode(plan, left_ee=(), right_ee=())"),
+        );
+        Some(format!(
+            "both palms on the surface for the step-up at line {}",
+            i + 1
+        ))
+    }
+}
+
+/// Swaps the faces of a two-hand grasp (`left_ee=(A, 1), right_ee=(B, 1)` → A and B
+/// exchanged): the other side of the object toward each hand.
+fn swap_hands(lines: &mut [String], start: usize, end: usize, rng: &mut Rng) -> Option<String> {
+    let grasps: Vec<usize> = (start..end)
+        .filter(|&i| {
+            let l = &lines[i];
+            l.contains("left_ee=(") && l.contains("right_ee=(") && !l.contains("left_ee=()")
+        })
+        .collect();
+    let &i = grasps.get(rng.below(grasps.len()))?;
+    let l = &lines[i];
+    let get =
+        |key: &str| -> Option<String> { Some(l.split(key).nth(1)?.split(')').next()?.to_string()) };
+    let (a, b) = (get("left_ee=(")?, get("right_ee=(")?);
+    if a == b {
+        return None;
+    }
+    let ind = indent(l).to_string();
+    lines[i] = format!("{ind}append_mode(plan, left_ee=({b}), right_ee=({a}))");
+    Some(format!("hands swapped between the faces at line {}", i + 1))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const P: &str = "plan = {ch: list(seq) for ch, seq in get_initial_mode().items()}
+# EVOLVE-BLOCK-START
+walk(plan, 2)
+append_mode(plan, left_ee=(15, 1), right_ee=(17, 1))
+append_mode(plan, white_box=())
+walk(plan, 1)
+append_mode(plan, right_sole=())
+append_mode(plan, right_sole=(2, 1))
+append_mode(plan, left_sole=())
+append_mode(plan, left_sole=(2, 1))
+append_mode(plan, white_box=(6, 8, 1))
+# EVOLVE-BLOCK-END
+return plan
+";
+
+    #[test]
+    fn a_reach_failure_lengthens_the_walk_before_it() {
+        let fb = "band ik (score 1.5): IK infeasible at mode 9 (of 11). Mode 9 fails: left_ee cannot reach table top (env_id 8): 0.3 m short (reach). (mode 9 comes from append_mode at line 11)";
+        let m = mutate(P, fb, &mut Rng::new(1)).unwrap();
+        assert!(
+            m.program.contains("walk(plan, 2)\n")
+                && m.program
+                    .contains("walk(plan, 2)\nappend_mode(plan, right_sole=())"),
+            "{}",
+            m.program
+        );
+        assert!(m.note.contains("line 6"), "{}", m.note);
+    }
+
+    #[test]
+    fn a_collision_shortens_the_walk_before_it() {
+        let fb = "Mode 3 fails: pelvis collides with table (0.02 m too close). (mode 3 comes from walk at line 3)";
+        let m = mutate(P, fb, &mut Rng::new(1)).unwrap();
+        assert!(
+            m.program.contains("# EVOLVE-BLOCK-START\nwalk(plan, 1)\n"),
+            "{}",
+            m.program
+        );
+    }
+
+    #[test]
+    fn assist_and_hand_swaps_edit_the_block_and_seeds_decide() {
+        let mut lines: Vec<String> = P.lines().map(str::to_string).collect();
+        let note = toggle_assist(&mut lines, 2, 11, &mut Rng::new(0)).unwrap();
+        let s = join(&lines);
+        assert!(s.contains("append_mode(plan, left_ee=(2, 1), right_ee=(2, 1))\nappend_mode(plan, right_sole=())"), "{s}");
+        assert!(
+            s.contains(
+                "append_mode(plan, left_sole=(2, 1))\nappend_mode(plan, left_ee=(), right_ee=())"
+            ),
+            "{s} {note}"
+        );
+        // Toggling again removes both.
+        let end = lines.len() - 2;
+        toggle_assist(&mut lines, 2, end, &mut Rng::new(0)).unwrap();
+        assert_eq!(join(&lines), P);
+        let mut lines: Vec<String> = P.lines().map(str::to_string).collect();
+        swap_hands(&mut lines, 2, 11, &mut Rng::new(0)).unwrap();
+        assert!(join(&lines).contains("left_ee=(17, 1), right_ee=(15, 1)"));
+        // Same seed, same child; the feedback-free mutations vary with the seed.
+        let a = mutate(P, "band ik", &mut Rng::new(5)).unwrap().program;
+        assert_eq!(a, mutate(P, "band ik", &mut Rng::new(5)).unwrap().program);
+        let kinds: std::collections::BTreeSet<String> = (0..20)
+            .map(|s| mutate(P, "band ik", &mut Rng::new(s)).unwrap().program)
+            .collect();
+        assert!(kinds.len() >= 3, "{}", kinds.len());
+    }
+}

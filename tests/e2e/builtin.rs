@@ -1,0 +1,68 @@
+//! The builtin backend's root plans through the kinematic check.
+
+use backends::builtin::Builtin;
+use backends::{Message, Purpose, Request};
+use scenes::SceneLibrary;
+use serde_json::Value;
+
+use super::motiondisco;
+
+/// The program inside a reply's ```python fence.
+fn fenced(text: &str) -> &str {
+    let start = text.find("```python\n").expect("fence") + 10;
+    let end = text[start..].find("```").expect("closing fence") + start;
+    &text[start..end]
+}
+
+#[test]
+fn builtin_root_plans_are_kinematically_feasible_on_five_scenes() {
+    let lib = SceneLibrary::builtin().expect("scenes");
+    let b = Builtin::new(lib.clone());
+    let dir = std::env::temp_dir().join(format!("md-builtin-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let mut feasible = Vec::new();
+    let mut verdicts = Vec::new();
+    for id in lib.default_tasks() {
+        let task = id.to_string();
+        let r = Request {
+            system: String::new(),
+            messages: vec![Message::user("plan")],
+            max_tokens: 4096,
+            temperature: 1.0,
+            tag: "root".into(),
+            task: task.clone(),
+            purpose: Purpose::Propose {
+                mutation: "full".into(),
+                parent: String::new(),
+                parent_score: 0.0,
+                parent_feedback: String::new(),
+                other: None,
+            },
+            seed: 1,
+        };
+        let text = b.answer(&r).expect("reply");
+        let file = dir.join(format!("{}.py", id.scene));
+        std::fs::write(&file, fenced(&text)).expect("write");
+        let out = motiondisco(&[
+            "check",
+            &task,
+            file.to_str().expect("path"),
+            "--stage",
+            "ik",
+            "--json",
+        ]);
+        assert_eq!(out.status.code(), Some(0), "{task}");
+        let v: Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+        // Every root plan meets its goal: the check gets to the kinematic band.
+        assert_eq!(v["band"], "ik", "{task}: {}", v["feedback"]);
+        if v["ik"]["feasible"] == true {
+            feasible.push(id.scene.clone());
+        }
+        verdicts.push(format!("{task}: {}", v["feedback"]));
+    }
+    std::fs::remove_dir_all(&dir).ok();
+    // Measured: parkour_pick_place_1/2, climb_table_box, long_distance_pick_place and
+    // move_through_clutter; banana, box_stacking and under_table_pick_place are left to the
+    // search's mutations.
+    assert!(feasible.len() >= 5, "{feasible:?}\n{}", verdicts.join("\n"));
+}
