@@ -61,6 +61,8 @@ fn builtin_root_plans_are_kinematically_feasible_on_five_scenes() {
         verdicts.push(format!("{task}: {}", v["feedback"]));
     }
     std::fs::remove_dir_all(&dir).ok();
+    // The verdicts, for the log (`--nocapture`).
+    eprintln!("{}", verdicts.join("\n"));
     // Measured: parkour_pick_place_1/2, climb_table_box, long_distance_pick_place and
     // move_through_clutter; banana, box_stacking and under_table_pick_place are left to the
     // search's mutations.
