@@ -14,6 +14,75 @@ fn fenced(text: &str) -> &str {
     &text[start..end]
 }
 
+fn request(task: &str, purpose: Purpose) -> Request {
+    Request {
+        system: String::new(),
+        messages: vec![Message::user("plan")],
+        max_tokens: 4096,
+        temperature: 1.0,
+        tag: "root".into(),
+        task: task.into(),
+        purpose,
+        seed: 1,
+    }
+}
+
+fn root() -> Purpose {
+    Purpose::Propose {
+        mutation: "full".into(),
+        parent: String::new(),
+        parent_score: 0.0,
+        parent_feedback: String::new(),
+        other: None,
+    }
+}
+
+/// `check --stage ik --json` of `program` for `task`.
+fn check_program(task: &str, program: &str, file: &std::path::Path) -> Value {
+    std::fs::write(file, program).expect("write");
+    let out = motiondisco(&[
+        "check",
+        task,
+        file.to_str().expect("path"),
+        "--stage",
+        "ik",
+        "--json",
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{task}");
+    serde_json::from_slice(&out.stdout).expect("one JSON object")
+}
+
+#[test]
+fn one_feedback_driven_mutation_repairs_the_under_table_plan() {
+    let task = "under_table_pick_place/default/box_from_under_table";
+    let b = Builtin::new(SceneLibrary::builtin().expect("scenes"));
+    let file = std::env::temp_dir().join(format!("md-builtin-ut-{}.py", std::process::id()));
+    let parent = fenced(&b.answer(&request(task, root())).expect("reply")).to_string();
+    let v = check_program(task, &parent, &file);
+    // The root stops one step short of the box under the table.
+    assert_eq!(v["ik"]["feasible"], false, "{}", v["feedback"]);
+    let child = b
+        .answer(&request(
+            task,
+            Purpose::Propose {
+                mutation: "diff".into(),
+                parent: parent.clone(),
+                parent_score: v["score"].as_f64().expect("score"),
+                parent_feedback: v["feedback"].as_str().expect("feedback").into(),
+                other: None,
+            },
+        ))
+        .expect("reply");
+    let w = check_program(task, fenced(&child), &file);
+    std::fs::remove_file(&file).ok();
+    assert_eq!(
+        w["ik"]["feasible"], true,
+        "{child}
+{}",
+        w["feedback"]
+    );
+}
+
 #[test]
 fn builtin_root_plans_are_kinematically_feasible_on_five_scenes() {
     let lib = SceneLibrary::builtin().expect("scenes");
@@ -24,35 +93,8 @@ fn builtin_root_plans_are_kinematically_feasible_on_five_scenes() {
     let mut verdicts = Vec::new();
     for id in lib.default_tasks() {
         let task = id.to_string();
-        let r = Request {
-            system: String::new(),
-            messages: vec![Message::user("plan")],
-            max_tokens: 4096,
-            temperature: 1.0,
-            tag: "root".into(),
-            task: task.clone(),
-            purpose: Purpose::Propose {
-                mutation: "full".into(),
-                parent: String::new(),
-                parent_score: 0.0,
-                parent_feedback: String::new(),
-                other: None,
-            },
-            seed: 1,
-        };
-        let text = b.answer(&r).expect("reply");
-        let file = dir.join(format!("{}.py", id.scene));
-        std::fs::write(&file, fenced(&text)).expect("write");
-        let out = motiondisco(&[
-            "check",
-            &task,
-            file.to_str().expect("path"),
-            "--stage",
-            "ik",
-            "--json",
-        ]);
-        assert_eq!(out.status.code(), Some(0), "{task}");
-        let v: Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+        let text = b.answer(&request(&task, root())).expect("reply");
+        let v = check_program(&task, fenced(&text), &dir.join(format!("{}.py", id.scene)));
         // Every root plan meets its goal: the check gets to the kinematic band.
         assert_eq!(v["band"], "ik", "{task}: {}", v["feedback"]);
         if v["ik"]["feasible"] == true {
