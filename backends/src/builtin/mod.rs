@@ -181,13 +181,6 @@ mod tests {
         }
     }
 
-    /// The program inside the reply's fence.
-    fn fenced(text: &str) -> &str {
-        let start = text.find("```python\n").expect("fence") + 10;
-        let end = text[start..].find("```").expect("closing fence") + start;
-        &text[start..end]
-    }
-
     #[tokio::test]
     async fn root_plans_run_keep_the_rules_and_meet_every_goal() {
         let lib = SceneLibrary::builtin().expect("scenes");
@@ -199,7 +192,10 @@ mod tests {
                 .complete(&request(&id.to_string(), root(), 7))
                 .await
                 .expect("reply");
-            let program = fenced(&r.text);
+            // The reply is the template plan, fenced as an LLM would.
+            let program = Planner::new(&task.scene, task.goal()).plan().program(&task.scene);
+            assert!(r.text.contains(&format!("```python\n{program}```")), "{}", r.text);
+            let program = program.as_str();
             let (plan, _) = evaluate(&task.scene, program, &Limits::default())
                 .unwrap_or_else(|e| panic!("{id}: {e:?}\n{program}"));
             let broken = scenes::rules::check(&task.scene, &plan);
