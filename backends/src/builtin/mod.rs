@@ -193,8 +193,14 @@ mod tests {
                 .await
                 .expect("reply");
             // The reply is the template plan, fenced as an LLM would.
-            let program = Planner::new(&task.scene, task.goal()).plan().program(&task.scene);
-            assert!(r.text.contains(&format!("```python\n{program}```")), "{}", r.text);
+            let program = Planner::new(&task.scene, task.goal())
+                .plan()
+                .program(&task.scene);
+            assert!(
+                r.text.contains(&format!("```python\n{program}```")),
+                "{}",
+                r.text
+            );
             let program = program.as_str();
             let (plan, _) = evaluate(&task.scene, program, &Limits::default())
                 .unwrap_or_else(|e| panic!("{id}: {e:?}\n{program}"));
