@@ -53,13 +53,23 @@ fn check_program(task: &str, program: &str, file: &std::path::Path) -> Value {
 }
 
 #[test]
-fn one_feedback_driven_mutation_repairs_the_under_table_plan() {
-    let task = "under_table_pick_place/default/box_from_under_table";
+fn one_feedback_driven_mutation_repairs_the_under_table_and_box_stacking_plans() {
     let b = Builtin::new(SceneLibrary::builtin().expect("scenes"));
-    let file = std::env::temp_dir().join(format!("md-builtin-ut-{}.py", std::process::id()));
+    for task in [
+        "under_table_pick_place/default/box_from_under_table",
+        "box_stacking/default/stack_three",
+    ] {
+        repaired_in_one(&b, task);
+    }
+}
+
+fn repaired_in_one(b: &Builtin, task: &str) {
+    let scene = task.split('/').next().unwrap_or("task");
+    let file = std::env::temp_dir().join(format!("md-builtin-{scene}-{}.py", std::process::id()));
     let parent = fenced(&b.answer(&request(task, root())).expect("reply")).to_string();
     let v = check_program(task, &parent, &file);
-    // The root stops one step short of the box under the table.
+    // The root stops one step short of the box (under the table; box_b, reached with the
+    // palms twisted).
     assert_eq!(v["ik"]["feasible"], false, "{}", v["feedback"]);
     let child = b
         .answer(&request(

@@ -75,11 +75,14 @@ pub fn mutate(parent: &str, feedback: &str, rng: &mut Rng) -> Option<Mutation> {
     let f = feedback.to_ascii_lowercase();
     // The walk that brought the robot to the failing mode.
     let before = blamed.and_then(|b| walks.iter().rev().find(|&&w| w <= b).copied());
-    // "Over its edge": a palm or sole short of the face it is meant to be on.
+    // "Over its edge": a palm or sole short of the face it is meant to be on; a palm that
+    // cannot lie flat with joints at their limits is the body straining to reach from too
+    // far (box_stacking's root: one step more and it is flat).
     let short = f.contains("short")
         || f.contains("cannot reach")
         || f.contains("out of reach")
-        || f.contains("over its edge");
+        || f.contains("over its edge")
+        || (f.contains("cannot lie flat") && f.contains("joint limit"));
     let collides = f.contains("collid") || f.contains("too close");
     let mut choice = rng.below(4);
     if short || collides {
@@ -98,7 +101,12 @@ pub fn mutate(parent: &str, feedback: &str, rng: &mut Rng) -> Option<Mutation> {
             } else {
                 rng.below(2) == 0 || n == 1
             };
-            let m = if up { n + 1 } else { n - 1 };
+            // Saturating: the parent may be an LLM's, with any count in it.
+            let m = if up {
+                n.saturating_add(1)
+            } else {
+                n.saturating_sub(1)
+            };
             let ind = indent(&lines[w]).to_string();
             lines[w] = format!("{ind}walk(plan, {m})");
             let note = format!("walk of {n} steps at line {} now {m}", w + 1);
@@ -257,6 +265,18 @@ return plan
             "{}",
             m.program
         );
+    }
+
+    #[test]
+    fn odd_counts_in_a_parent_do_not_break_a_mutation() {
+        let fb = "Mode 3 fails: pelvis collides with table. (mode 3 comes from walk at line 3)";
+        for n in ["0", "4294967295"] {
+            let p = P.replace("walk(plan, 2)", &format!("walk(plan, {n})"));
+            for seed in 0..8 {
+                assert!(mutate(&p, fb, &mut Rng::new(seed)).is_some());
+                assert!(mutate(&p, "0.5 m short", &mut Rng::new(seed)).is_some());
+            }
+        }
     }
 
     #[test]

@@ -125,6 +125,8 @@ pub struct Planner<'a> {
     goal: &'a Goal,
     w: World,
     out: Draft,
+    /// Nesting of `clear_path`.
+    clearing: u32,
 }
 
 impl<'a> Planner<'a> {
@@ -148,6 +150,7 @@ impl<'a> Planner<'a> {
                 summary: Vec::new(),
                 steps: Vec::new(),
             },
+            clearing: 0,
         }
     }
 
@@ -248,6 +251,17 @@ impl<'a> Planner<'a> {
     /// Moves the movable obstacles of the walk to `target` out of its corridor: onto a fixed
     /// top within placing height off the path, else aside on the surface underfoot.
     fn clear_path(&mut self, target: [f64; 2]) {
+        // Clearing the way to an obstacle may meet another one; a few levels are plenty, and
+        // the bound keeps a crowded scene from recursing without end.
+        if self.clearing >= 3 {
+            return;
+        }
+        self.clearing += 1;
+        self.clear_path_inner(target);
+        self.clearing -= 1;
+    }
+
+    fn clear_path_inner(&mut self, target: [f64; 2]) {
         for _ in 0..4 {
             let Some(o) = self.obstacles(target).first().copied() else {
                 return;
