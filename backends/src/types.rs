@@ -63,6 +63,19 @@ pub enum Purpose {
     Other,
 }
 
+impl Purpose {
+    /// The root's proposal: a whole program with no parent.
+    pub fn root() -> Self {
+        Purpose::Propose {
+            mutation: "full".into(),
+            parent: String::new(),
+            parent_score: 0.0,
+            parent_feedback: String::new(),
+            other: None,
+        }
+    }
+}
+
 /// A completion request.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Request {

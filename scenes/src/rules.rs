@@ -298,11 +298,7 @@ fn supports_transitively(
         if k == o {
             return true;
         }
-        let Some(c) = scene
-            .channels
-            .iter()
-            .position(|ch| ch.kind == ChannelKind::Object(k))
-        else {
+        let Some(c) = scene.object_channel(k) else {
             return false;
         };
         cur = mode.values[c]

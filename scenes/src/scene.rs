@@ -250,6 +250,13 @@ impl Scene {
         self.channels.iter().position(|c| c.name == name)
     }
 
+    /// The channel of object `o`, when it is movable (fixed objects have none).
+    pub fn object_channel(&self, o: usize) -> Option<usize> {
+        self.channels
+            .iter()
+            .position(|c| c.kind == ChannelKind::Object(o))
+    }
+
     /// The goal with this name.
     pub fn goal(&self, name: &str) -> Option<&Goal> {
         self.goals.iter().find(|g| g.name == name)

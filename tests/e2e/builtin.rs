@@ -27,16 +27,6 @@ fn request(task: &str, purpose: Purpose) -> Request {
     }
 }
 
-fn root() -> Purpose {
-    Purpose::Propose {
-        mutation: "full".into(),
-        parent: String::new(),
-        parent_score: 0.0,
-        parent_feedback: String::new(),
-        other: None,
-    }
-}
-
 /// `check --stage ik --json` of `program` for `task`.
 fn check_program(task: &str, program: &str, file: &std::path::Path) -> Value {
     std::fs::write(file, program).expect("write");
@@ -66,7 +56,7 @@ fn one_feedback_driven_mutation_repairs_the_under_table_and_box_stacking_plans()
 fn repaired_in_one(b: &Builtin, task: &str) {
     let scene = task.split('/').next().unwrap_or("task");
     let file = std::env::temp_dir().join(format!("md-builtin-{scene}-{}.py", std::process::id()));
-    let parent = fenced(&b.answer(&request(task, root())).expect("reply")).to_string();
+    let parent = fenced(&b.answer(&request(task, Purpose::root())).expect("reply")).to_string();
     let v = check_program(task, &parent, &file);
     // The root stops one step short of the box (under the table; box_b, reached with the
     // palms twisted).
@@ -103,7 +93,7 @@ fn builtin_root_plans_are_kinematically_feasible_on_five_scenes() {
     let mut verdicts = Vec::new();
     for id in lib.default_tasks() {
         let task = id.to_string();
-        let text = b.answer(&request(&task, root())).expect("reply");
+        let text = b.answer(&request(&task, Purpose::root())).expect("reply");
         let v = check_program(&task, fenced(&text), &dir.join(format!("{}.py", id.scene)));
         // Every root plan meets its goal: the check gets to the kinematic band.
         assert_eq!(v["band"], "ik", "{task}: {}", v["feedback"]);

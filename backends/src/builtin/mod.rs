@@ -171,16 +171,6 @@ mod tests {
         }
     }
 
-    fn root() -> Purpose {
-        Purpose::Propose {
-            mutation: "full".into(),
-            parent: String::new(),
-            parent_score: 0.0,
-            parent_feedback: String::new(),
-            other: None,
-        }
-    }
-
     #[tokio::test]
     async fn root_plans_run_keep_the_rules_and_meet_every_goal() {
         let lib = SceneLibrary::builtin().expect("scenes");
@@ -189,7 +179,7 @@ mod tests {
         for id in lib.default_tasks() {
             let task = lib.task(&id).expect("task");
             let r = b
-                .complete(&request(&id.to_string(), root(), 7))
+                .complete(&request(&id.to_string(), Purpose::root(), 7))
                 .await
                 .expect("reply");
             // The reply is the template plan, fenced as an LLM would.
@@ -215,13 +205,13 @@ mod tests {
         // Deterministic: the same request gives the same reply.
         let id = "parkour_pick_place_2/default/place_box_on_table";
         let a = b
-            .complete(&request(id, root(), 3))
+            .complete(&request(id, Purpose::root(), 3))
             .await
             .expect("reply")
             .text;
         assert_eq!(
             a,
-            b.complete(&request(id, root(), 3))
+            b.complete(&request(id, Purpose::root(), 3))
                 .await
                 .expect("reply")
                 .text

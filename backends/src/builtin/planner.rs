@@ -174,13 +174,6 @@ impl<'a> Planner<'a> {
         self.scene.objects[o].shape.half_extents()
     }
 
-    fn channel_of(&self, o: usize) -> Option<usize> {
-        self.scene
-            .channels
-            .iter()
-            .position(|c| c.kind == ChannelKind::Object(o))
-    }
-
     fn env(&self, o: usize, face: Face) -> Option<u32> {
         self.scene.objects[o].env_id(face)
     }
@@ -315,7 +308,7 @@ impl<'a> Planner<'a> {
             (LEFT_EE, ContactValue::Env { env_id: l }),
             (RIGHT_EE, ContactValue::Env { env_id: r }),
         ]);
-        if let Some(c) = self.channel_of(o) {
+        if let Some(c) = self.scene.object_channel(o) {
             self.mode(vec![(c, ContactValue::Free)]);
         }
         self.w.holding = Some(o);
@@ -478,7 +471,7 @@ impl<'a> Planner<'a> {
         let name = self.scene.objects[s].name.clone();
         self.approach(spot, STANDOFF + h[0].max(h[1]) * 0.5, &name);
         let bottom = self.scene.objects[o].self_id(Face::Bottom).unwrap_or(1);
-        if let Some(c) = self.channel_of(o) {
+        if let Some(c) = self.scene.object_channel(o) {
             self.mode(vec![(
                 c,
                 ContactValue::Object {
@@ -565,7 +558,7 @@ impl<'a> Planner<'a> {
                 (RIGHT_EE, ContactValue::Env { env_id: r }),
             ]);
             let mut summary = format!("two-EE grasp {name}");
-            if let Some(c) = self.channel_of(t)
+            if let Some(c) = self.scene.object_channel(t)
                 && self
                     .goal
                     .discrete

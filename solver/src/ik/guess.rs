@@ -47,9 +47,7 @@ fn reach_from_atop(p: &Problem, plan: &ContactPlan, k: usize, o: usize) -> Optio
     };
     let lifted = |m: usize| {
         scene
-            .channels
-            .iter()
-            .position(|ch| ch.kind == ChannelKind::Object(o))
+            .object_channel(o)
             .is_some_and(|c| plan.modes[m].values[c].is_free())
     };
     // The first mode a sole stands on it, unless it is picked up again before that (then
@@ -199,11 +197,7 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
         if walk {
             let held = |s: usize| {
                 let o = p.movables[s];
-                scene
-                    .channels
-                    .iter()
-                    .position(|ch| ch.kind == ChannelKind::Object(o))
-                    .is_some_and(|c| values[c].is_free())
+                scene.object_channel(o).is_some_and(|c| values[c].is_free())
             };
             let carried: Vec<usize> = (0..p.movables.len()).filter(|&s| held(s)).collect();
             for _ in 0..40 {
@@ -231,10 +225,7 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
         }
         // Objects: carried ones ride ahead of the pelvis; placed ones land on their support.
         for (s, &o) in p.movables.iter().enumerate() {
-            let c = scene
-                .channels
-                .iter()
-                .position(|ch| ch.kind == ChannelKind::Object(o));
+            let c = scene.object_channel(o);
             let Some(c) = c else { continue };
             match values[c] {
                 ContactValue::Free => {
@@ -475,6 +466,15 @@ mod tests {
             .expect("task")
     }
 
+    /// Runs `f` on the warm start of `src` for `task`.
+    fn guessed(task: &scenes::Task, src: &str, f: impl FnOnce(&Problem, &ContactPlan, &State)) {
+        let (plan, _) = evaluate(&task.scene, src, &Limits::default()).expect("runs");
+        let model = robots::g1::model();
+        let p = Problem::new(&task.scene, &model, layout(&plan.modes), Weights::default());
+        let state = warm_start(&p, &plan);
+        f(&p, &plan, &state);
+    }
+
     /// The start of every banana plan: two steps to the box, grasp, lift, three steps to the
     /// table, set it on the table top, release.
     const BANANA_BOX_ON_TABLE: &str =
@@ -499,52 +499,40 @@ append_mode(plan, right_sole=(20, 1))
 append_mode(plan, left_ee=(27, 1), right_ee=(29, 1))
 return plan
 ";
-        let (plan, _) = evaluate(&task.scene, &src, &Limits::default()).expect("runs");
-        let model = robots::g1::model();
-        let p = Problem::new(&task.scene, &model, layout(&plan.modes), Weights::default());
-        let state = warm_start(&p, &plan);
-        let table = task
-            .scene
-            .objects
-            .iter()
-            .find(|o| o.name == "table")
-            .expect("table");
-        let h = task.scene.objects[p.movables[0]].shape.half_extents();
-        // The table's far edge less the box's half size (the clamp's inset).
-        let far = table.xyz[0] + table.shape.half_extents()[0] - h[0].max(h[1]);
-        let placed = state.obj.last().expect("knots")[0];
-        assert!(
-            (placed[0] - far).abs() < 1e-9,
-            "box guessed at x {placed:?}, far edge {far}"
-        );
-        // A sole on the box's top puts the pelvis over the box where it now stands, not where
-        // the scene first had it (x -0.45, y 0.55).
-        let right = task
-            .scene
-            .channels
-            .iter()
-            .position(|c| c.name == "right_sole")
-            .expect("right_sole");
-        // Interior knots: a switch knot sits between the stances of its two modes.
-        let on_box: Vec<usize> = (0..p.layout.knots.len())
-            .filter(|&k| {
-                let kn = &p.layout.knots[k];
-                kn.kind == crate::ik::plan::KnotKind::Interior
-                    && kn.values[right] == ContactValue::Env { env_id: 20 }
-            })
-            .collect();
-        assert!(!on_box.is_empty());
-        for k in on_box {
-            let (q, b) = (&state.q[k], state.obj[k][0]);
+        guessed(&task, &src, |p, _, state| {
+            let table = &task.scene.objects[task.scene.object_index("table").expect("table")];
+            let h = task.scene.objects[p.movables[0]].shape.half_extents();
+            // The table's far edge less the box's half size (the clamp's inset).
+            let far = table.xyz[0] + table.shape.half_extents()[0] - h[0].max(h[1]);
+            let placed = state.obj.last().expect("knots")[0];
             assert!(
-                (q[0] - b[0]).abs() <= h[0] && (q[1] - b[1]).abs() <= h[1],
-                "knot {k}: pelvis at ({:.2}, {:.2}), box at ({:.2}, {:.2})",
-                q[0],
-                q[1],
-                b[0],
-                b[1]
+                (placed[0] - far).abs() < 1e-9,
+                "box guessed at x {placed:?}, far edge {far}"
             );
-        }
+            // A sole on the box's top puts the pelvis over the box where it now stands, not where
+            // the scene first had it (x -0.45, y 0.55).
+            let right = task.scene.channel_index("right_sole").expect("right_sole");
+            // Interior knots: a switch knot sits between the stances of its two modes.
+            let on_box: Vec<usize> = (0..p.layout.knots.len())
+                .filter(|&k| {
+                    let kn = &p.layout.knots[k];
+                    kn.kind == crate::ik::plan::KnotKind::Interior
+                        && kn.values[right] == ContactValue::Env { env_id: 20 }
+                })
+                .collect();
+            assert!(!on_box.is_empty());
+            for k in on_box {
+                let (q, b) = (&state.q[k], state.obj[k][0]);
+                assert!(
+                    (q[0] - b[0]).abs() <= h[0] && (q[1] - b[1]).abs() <= h[1],
+                    "knot {k}: pelvis at ({:.2}, {:.2}), box at ({:.2}, {:.2})",
+                    q[0],
+                    q[1],
+                    b[0],
+                    b[1]
+                );
+            }
+        });
     }
 
     #[test]
@@ -567,40 +555,30 @@ append_mode(plan, right_sole=(20, 1))
 append_mode(plan, left_ee=(27, 1), right_ee=(29, 1))
 return plan
 ";
-        let (plan, _) = evaluate(&task.scene, &src, &Limits::default()).expect("runs");
-        let model = robots::g1::model();
-        let p = Problem::new(&task.scene, &model, layout(&plan.modes), Weights::default());
-        let state = warm_start(&p, &plan);
-        let c = task
-            .scene
-            .channels
-            .iter()
-            .position(|ch| ch.kind == ChannelKind::Object(p.movables[0]))
-            .expect("box channel");
-        // Where each placement sets the box: the interior knot of each mode that places it.
-        let placed: Vec<f64> = (1..plan.modes.len())
-            .filter(|&m| {
-                plan.modes[m - 1].values[c].is_free() && !plan.modes[m].values[c].is_free()
-            })
-            .filter_map(|m| {
-                p.layout
-                    .knots
-                    .iter()
-                    .position(|kn| kn.mode == m && kn.kind == crate::ik::plan::KnotKind::Interior)
-            })
-            .map(|k| state.obj[k][0][0])
-            .collect();
-        let table = task
-            .scene
-            .objects
-            .iter()
-            .find(|o| o.name == "table")
-            .expect("table");
-        let far = table.xyz[0] + table.shape.half_extents()[0] - 0.2;
-        assert_eq!(placed.len(), 2);
-        // The first is lifted again before anyone stands on it: set down near the robot, on
-        // the table's near half; the second, stood on, at the far edge toward the banana.
-        assert!(placed[0] < table.xyz[0], "{placed:?}");
-        assert!((placed[1] - far).abs() < 1e-9, "{placed:?}, far edge {far}");
+        guessed(&task, &src, |p, plan, state| {
+            let c = task
+                .scene
+                .object_channel(p.movables[0])
+                .expect("box channel");
+            // Where each placement sets the box: the interior knot of each mode that places it.
+            let placed: Vec<f64> = (1..plan.modes.len())
+                .filter(|&m| {
+                    plan.modes[m - 1].values[c].is_free() && !plan.modes[m].values[c].is_free()
+                })
+                .filter_map(|m| {
+                    p.layout.knots.iter().position(|kn| {
+                        kn.mode == m && kn.kind == crate::ik::plan::KnotKind::Interior
+                    })
+                })
+                .map(|k| state.obj[k][0][0])
+                .collect();
+            let table = &task.scene.objects[task.scene.object_index("table").expect("table")];
+            let far = table.xyz[0] + table.shape.half_extents()[0] - 0.2;
+            assert_eq!(placed.len(), 2);
+            // The first is lifted again before anyone stands on it: set down near the robot, on
+            // the table's near half; the second, stood on, at the far edge toward the banana.
+            assert!(placed[0] < table.xyz[0], "{placed:?}");
+            assert!((placed[1] - far).abs() < 1e-9, "{placed:?}, far edge {far}");
+        });
     }
 }
