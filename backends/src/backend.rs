@@ -109,7 +109,7 @@ pub trait Backend: Send + Sync {
 }
 
 /// Counters of a backend's traffic.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct Stats {
     /// Calls made (completions and embeddings).
     pub calls: u64,

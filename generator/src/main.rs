@@ -8,8 +8,9 @@ use anyhow::Context;
 use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
-use generator::prompt;
-use generator::scoring::{Evaluation, score_rules};
+use generator::driver::{self, DriverError};
+use generator::evaluate::{Evaluator, Runner, Stage};
+use generator::{prompt, search};
 use scenes::program::isolate::{Worker, evaluate_isolated, serve};
 use scenes::program::{ErrorKind, Limits, ProgramError};
 use scenes::{ContactPlan, SceneLibrary, Task, TaskId};
@@ -69,6 +70,34 @@ enum Command {
         #[arg(long, value_name = "FILE.json")]
         knots: Option<PathBuf>,
     },
+    /// Search for plans of a task: LLM-guided evolution of plan programs.
+    Search {
+        /// scene/variation/goal
+        task: String,
+        #[command(flatten)]
+        search: SearchArgs,
+        /// Keep the search state and the tree (meta/nodes/*.parquet) in this directory.
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Continue the search saved under --out.
+        #[arg(long)]
+        resume: bool,
+        /// Print one JSON summary on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The paper's Table 1: single call (SC), search without text feedback (MD w/o TF) and
+    /// with it (MD), on every benchmark task.
+    Ablate {
+        #[command(flatten)]
+        search: SearchArgs,
+        /// Only these tasks (default: the eight benchmark tasks).
+        #[arg(long = "task", value_name = "TASK")]
+        tasks: Vec<String>,
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Robot model tools.
     Robot {
         #[command(subcommand)]
@@ -95,6 +124,136 @@ enum RobotCommand {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// The options every search takes.
+#[derive(clap::Args, Clone)]
+struct SearchArgs {
+    /// builtin | anthropic | openai | replay:FILE | record:FILE | plugin:LIB
+    #[arg(long, value_name = "KIND")]
+    backend: String,
+    /// Evaluated nodes (roots excluded).
+    #[arg(long, default_value_t = 40)]
+    budget: usize,
+    /// Drives every random choice.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Wall-time budget, seconds.
+    #[arg(long, value_name = "SECONDS")]
+    wall_time: Option<f64>,
+    /// LLM cost ceiling, USD.
+    #[arg(long, value_name = "USD")]
+    max_cost: Option<f64>,
+    /// The deepest stage each node is evaluated to.
+    #[arg(long, value_enum, default_value_t = StageArg::Ik)]
+    stage: StageArg,
+    /// Evaluations at once (default: the cores). The tree does not depend on it.
+    #[arg(long)]
+    workers: Option<usize>,
+    /// Proposals drawn per batch from one snapshot of the tree.
+    #[arg(long, default_value_t = 4)]
+    batch: usize,
+    /// Islands.
+    #[arg(long, default_value_t = 2)]
+    islands: usize,
+    /// Leave the feedback text out of prompts (the paper's "MD w/o TF").
+    #[arg(long)]
+    no_text_feedback: bool,
+    /// Every proposal a single call from the root (the paper's "SC").
+    #[arg(long)]
+    single_call: bool,
+    /// API base URL (OpenAI's includes /v1, Anthropic's does not).
+    #[arg(long, value_name = "URL")]
+    base_url: Option<String>,
+    /// Model name.
+    #[arg(long)]
+    model: Option<String>,
+    /// Embedding model (OpenAI format).
+    #[arg(long)]
+    embed_model: Option<String>,
+    /// The backend `record:FILE` records.
+    #[arg(long, value_name = "KIND")]
+    record_backend: Option<String>,
+    /// Per-request timeout of the HTTP backends, seconds.
+    #[arg(long, value_name = "SECONDS", default_value_t = 180.0)]
+    timeout: f64,
+    /// Retries of an HTTP request after 429, 5xx, 529 or a timeout.
+    #[arg(long, default_value_t = 6)]
+    max_retries: u32,
+}
+
+impl SearchArgs {
+    fn options(
+        &self,
+        lib: &SceneLibrary,
+        out: Option<PathBuf>,
+        resume: bool,
+        progress: bool,
+    ) -> anyhow::Result<driver::SearchOptions> {
+        if self.batch == 0 || self.islands == 0 {
+            return Err(bad("--batch and --islands must be at least 1"));
+        }
+        if self.wall_time.is_some_and(|w| w.is_nan() || w <= 0.0)
+            || self.max_cost.is_some_and(|c| c.is_nan() || c < 0.0)
+        {
+            return Err(bad(
+                "--wall-time must be positive and --max-cost not negative",
+            ));
+        }
+        let settings = search::Settings {
+            seed: self.seed,
+            islands: self.islands,
+            batch: self.batch,
+            text_feedback: !self.no_text_feedback,
+            single_call: self.single_call,
+            ..search::Settings::default()
+        };
+        if self.timeout.is_nan() || self.timeout <= 0.0 {
+            return Err(bad("--timeout must be positive"));
+        }
+        let retry = backends::http::RetrySettings {
+            max_retries: self.max_retries,
+            timeout: std::time::Duration::from_secs_f64(self.timeout.min(1e6)),
+            ..Default::default()
+        };
+        let backend_options = backends::Options {
+            retry,
+            base_url: self.base_url.clone(),
+            model: self.model.clone(),
+            embed_model: self.embed_model.clone(),
+            record_backend: self.record_backend.clone(),
+            library: Some(lib.clone()),
+            ..backends::Options::default()
+        }
+        .with_env_keys();
+        Ok(driver::SearchOptions {
+            backend: self.backend.clone(),
+            backend_options,
+            settings,
+            budget: search::Budget {
+                nodes: self.budget,
+                wall_s: self.wall_time,
+                cost_usd: self.max_cost,
+            },
+            stage: self.stage.into(),
+            workers: self
+                .workers
+                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+            out,
+            resume,
+            progress,
+            runner: Runner::Sandbox(worker()?),
+        })
+    }
+}
+
+impl From<StageArg> for Stage {
+    fn from(s: StageArg) -> Stage {
+        match s {
+            StageArg::Rules => Stage::Rules,
+            StageArg::Ik => Stage::Ik,
+        }
+    }
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -199,6 +358,22 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             json,
             knots,
         } => cmd_check(&task(&lib, &t)?, &program, stage, json, knots.as_deref()),
+        Command::Search {
+            task: t,
+            search,
+            out,
+            resume,
+            json,
+        } => {
+            let task = task(&lib, &t)?;
+            let o = search.options(&lib, out, resume, true)?;
+            cmd_search(&task, &o, json)
+        }
+        Command::Ablate {
+            search,
+            tasks,
+            json,
+        } => cmd_ablate(&lib, &search, &tasks, json),
         Command::Robot {
             command: RobotCommand::Fk { q, robot, json },
         } => cmd_robot_fk(&q, robot.as_deref(), json),
@@ -312,23 +487,15 @@ fn cmd_check(
         ));
     }
     let t0 = Instant::now();
-    let run = run_program(task, path)?;
-    let t_program = t0.elapsed();
-    let t1 = Instant::now();
-    let ev: Evaluation = score_rules(task, run);
-    let t_rules = t1.elapsed();
-    let t2 = Instant::now();
-    // The model only for the stages that use it.
-    let model = (stage == StageArg::Ik).then(robots::g1::model);
-    let (ev, ik) = match &model {
-        Some(m) => generator::scoring::score_ik(task, m, ev, &solver::ik::Settings::default()),
-        None => (ev, None),
-    };
-    let t_ik = ik.as_ref().map(|_| t2.elapsed());
+    let src = read_program(path)?;
+    let evaluator = Evaluator::new(task.clone(), stage.into(), Runner::Sandbox(worker()?));
+    let out = evaluator.evaluate_run(|| src.and_then(|s| evaluator.run(&s)));
+    let (ev, ik, model) = (out.eval, out.ik, evaluator.model());
+    let (t_program, t_rules, t_ik) = (out.timing.program, out.timing.rules, out.timing.ik);
     if let Some(file) = knots {
         // No knots when the check never ran (the plan stopped at an earlier band): an empty
         // list says so rather than a missing file.
-        let value = match (&ik, &model) {
+        let value = match (&ik, model) {
             (Some(report), Some(m)) => generator::scoring::knots_json(m, report),
             _ => json!({ "feasible": null, "knots": [] }),
         };
@@ -364,18 +531,144 @@ fn cmd_check(
     Ok(())
 }
 
-/// Writes `bytes` to `path` through a temporary file beside it and a rename, so a reader never
-/// sees a half-written file. A path that cannot be written is bad input.
-fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
-    let Some(name) = name else {
-        return Err(bad(format!("{}: not a file path", path.display())));
+fn driver_error(e: DriverError) -> anyhow::Error {
+    match e {
+        DriverError::BadInput(m) => bad(m),
+        DriverError::Internal(m) => anyhow::anyhow!(m),
+    }
+}
+
+fn cmd_search(task: &Task, o: &driver::SearchOptions, json: bool) -> anyhow::Result<()> {
+    let (_, s) = driver::run(task, o).map_err(driver_error)?;
+    if json {
+        println!("{}", serde_json::to_string(&s)?);
+    } else {
+        let secs = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.1} s"));
+        println!(
+            "{}: {} nodes, {} valid ({:.1} %), {} kinematically feasible ({:.1} %)",
+            s.task, s.nodes, s.valid, s.valid_pct, s.feasible, s.feasible_pct
+        );
+        println!(
+            "best score {:.3} (node {}), best cost {}, first valid {}, first feasible {}",
+            s.best_score,
+            s.best_node.map_or("-".into(), |n| n.to_string()),
+            s.best_cost.map_or("-".into(), |c| format!("{c:.2}")),
+            secs(s.first_valid_s),
+            secs(s.first_feasible_s)
+        );
+        println!(
+            "{} LLM calls, {} tokens, ${:.4}, {:.1} s, stopped by {}",
+            s.llm_calls,
+            s.tokens,
+            s.cost_usd,
+            s.elapsed_s,
+            s.stop
+                .map_or("-".into(), |x| format!("{x:?}").to_lowercase())
+        );
+    }
+    Ok(())
+}
+
+fn cmd_ablate(
+    lib: &SceneLibrary,
+    args: &SearchArgs,
+    tasks: &[String],
+    json: bool,
+) -> anyhow::Result<()> {
+    let ids: Vec<String> = if tasks.is_empty() {
+        lib.default_tasks()
+            .into_iter()
+            .map(|t| t.to_string())
+            .collect()
+    } else {
+        tasks.to_vec()
     };
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    std::fs::write(&tmp, bytes)
-        .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            bad(format!("{}: cannot write: {e}", path.display()))
-        })
+    let mut rows = Vec::new();
+    for id in &ids {
+        let task = task(lib, id)?;
+        let mut cells = Vec::new();
+        for (name, single, feedback) in [
+            ("SC", true, true),
+            ("MD w/o TF", false, false),
+            ("MD", false, true),
+        ] {
+            let mut a = args.clone();
+            a.single_call = single;
+            a.no_text_feedback = !feedback;
+            // SC is one call: the paper's single-call baseline.
+            if single {
+                a.budget = 1;
+            }
+            let o = a.options(lib, None, false, !json)?;
+            let (_, s) = driver::run(&task, &o).map_err(driver_error)?;
+            eprintln!(
+                "{id} {name}: {} nodes, valid {:.1} %, feasible {:.1} %, best score {:.3}, {:.1} s",
+                s.nodes, s.valid_pct, s.feasible_pct, s.best_score, s.elapsed_s
+            );
+            cells.push((name, s));
+        }
+        rows.push((id.clone(), cells));
+    }
+    if json {
+        let v: Vec<_> = rows
+            .iter()
+            .map(|(id, cells)| {
+                let m: serde_json::Map<String, serde_json::Value> = cells
+                    .iter()
+                    .map(|(n, s)| (n.to_string(), serde_json::to_value(s).unwrap_or_default()))
+                    .collect();
+                json!({ "task": id, "runs": m })
+            })
+            .collect();
+        println!(
+            "{}",
+            json!({ "budget": args.budget, "seed": args.seed, "tasks": v })
+        );
+        return Ok(());
+    }
+    let cost =
+        |s: &search::report::Summary| s.best_cost.map_or("/".to_string(), |c| format!("{c:.2}"));
+    let mins = |s: &search::report::Summary| {
+        s.first_valid_s
+            .map_or("/".to_string(), |t| format!("{:.2}", t / 60.0))
+    };
+    println!(
+        "{:<52} {:>8} | {:>8} {:>7} {:>7} | {:>8} {:>7} {:>7} {:>9} {:>7}",
+        "task",
+        "SC cost",
+        "cost",
+        "valid%",
+        "feas%",
+        "cost",
+        "valid%",
+        "feas%",
+        "time[min]",
+        "best"
+    );
+    println!(
+        "{:<52} {:>8} | {:^24} | {:^42}",
+        "", "SC", "MD w/o TF", "MD"
+    );
+    for (id, c) in &rows {
+        let (sc, wo, md) = (&c[0].1, &c[1].1, &c[2].1);
+        println!(
+            "{:<52} {:>8} | {:>8} {:>7.1} {:>7.1} | {:>8} {:>7.1} {:>7.1} {:>9} {:>7.3}",
+            id,
+            cost(sc),
+            cost(wo),
+            wo.valid_pct,
+            wo.feasible_pct,
+            cost(md),
+            md.valid_pct,
+            md.feasible_pct,
+            mins(md),
+            md.best_score
+        );
+    }
+    Ok(())
+}
+
+/// Writes a file atomically; a path that cannot be written is bad input.
+fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    generator::fsutil::write_atomic(path, bytes).map_err(bad)
 }

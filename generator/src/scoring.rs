@@ -1,7 +1,7 @@
 //! Scores and feedback (DESIGN.md section 7): one number per node, in bands that make any
 //! progress visible, and text that always names the band and why the node stopped there.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use scenes::program::ProgramError;
 use scenes::rules::Violation;
@@ -10,7 +10,7 @@ use scenes::{ContactPlan, Task};
 use crate::prompt::goal_line;
 
 /// Where an evaluation stopped.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Band {
     /// The program did not run or did not return a plan (score 0).

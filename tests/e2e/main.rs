@@ -8,7 +8,11 @@ use serde_json::Value;
 
 mod builtin;
 mod ik;
+// The fault-injecting server of the backends' tests, here behind a whole search.
+#[path = "../../backends/tests/loopback/server.rs"]
+mod loopback_server;
 mod robot;
+mod search;
 
 const PPP2: &str = "parkour_pick_place_2/default/place_box_on_table";
 /// A hang guard, not a speed target: the budgets themselves are 0.5 s of wall time.

@@ -1,5 +1,8 @@
 //! A loopback HTTP/1.1 server that speaks both wire formats (Anthropic Messages, OpenAI chat
 //! completions and embeddings) and injects the faults real APIs produce.
+//!
+//! Shared by the backends' tests and the end-to-end search test; each uses part of it.
+#![allow(dead_code)]
 
 use std::collections::VecDeque;
 use std::net::SocketAddr;
@@ -54,7 +57,11 @@ pub struct Server {
     pub addr: SocketAddr,
     faults: Arc<Mutex<VecDeque<Fault>>>,
     seen: Arc<Mutex<Vec<Seen>>>,
+    answer: Answer,
 }
+
+/// The reply text for the last user message (default: an echo of it).
+type Answer = Arc<Mutex<Option<Box<dyn Fn(&str) -> String + Send>>>>;
 
 impl Server {
     /// Starts a server on an ephemeral port.
@@ -63,14 +70,20 @@ impl Server {
         let addr = listener.local_addr().unwrap();
         let faults: Arc<Mutex<VecDeque<Fault>>> = Arc::default();
         let seen: Arc<Mutex<Vec<Seen>>> = Arc::default();
-        let (f, s) = (faults.clone(), seen.clone());
+        let answer: Answer = Arc::default();
+        let (f, s, a) = (faults.clone(), seen.clone(), answer.clone());
         tokio::spawn(async move {
             while let Ok((stream, _)) = listener.accept().await {
-                let (f, s) = (f.clone(), s.clone());
-                tokio::spawn(async move { serve(stream, f, s).await });
+                let (f, s, a) = (f.clone(), s.clone(), a.clone());
+                tokio::spawn(async move { serve(stream, f, s, a).await });
             }
         });
-        Server { addr, faults, seen }
+        Server {
+            addr,
+            faults,
+            seen,
+            answer,
+        }
     }
 
     /// `http://127.0.0.1:PORT` (Anthropic's convention) — append `/v1` for OpenAI's.
@@ -81,6 +94,11 @@ impl Server {
     /// Queues faults for the next requests (then answers normally).
     pub fn inject(&self, faults: impl IntoIterator<Item = Fault>) {
         self.faults.lock().unwrap().extend(faults);
+    }
+
+    /// Answers completions with `f(last user message)` instead of an echo.
+    pub fn answer_with(&self, f: impl Fn(&str) -> String + Send + 'static) {
+        *self.answer.lock().unwrap() = Some(Box::new(f));
     }
 
     /// Requests seen so far.
@@ -126,14 +144,17 @@ async fn read_request(stream: &mut TcpStream) -> Option<(String, Vec<(String, St
 }
 
 /// A reply in the wire format of `path`, echoing the request so tests can match them.
-fn reply(path: &str, body: &Value) -> Value {
+fn reply(path: &str, body: &Value, answer: &Answer) -> Value {
     let last = body["messages"]
         .as_array()
         .and_then(|m| m.last())
         .and_then(|m| m["content"].as_str())
         .unwrap_or("")
         .to_string();
-    let text = format!("echo: {last}");
+    let text = match answer.lock().unwrap().as_ref() {
+        Some(f) => f(&last),
+        None => format!("echo: {last}"),
+    };
     let model = body["model"].as_str().unwrap_or("?");
     match path {
         "/v1/messages" => json!({
@@ -167,6 +188,7 @@ async fn serve(
     mut stream: TcpStream,
     faults: Arc<Mutex<VecDeque<Fault>>>,
     seen: Arc<Mutex<Vec<Seen>>>,
+    answer: Answer,
 ) {
     let Some((path, headers, body)) = read_request(&mut stream).await else {
         return;
@@ -186,7 +208,7 @@ async fn serve(
         head.extend(payload);
         head
     };
-    let ok = || serde_json::to_vec(&reply(&path, &body)).unwrap();
+    let ok = || serde_json::to_vec(&reply(&path, &body, &answer)).unwrap();
     let out = match fault {
         Fault::Ok => {
             let b = ok();

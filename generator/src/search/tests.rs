@@ -1,0 +1,445 @@
+//! The search loop against the builtin backend and scripted test doubles.
+
+use std::sync::{Arc, Mutex};
+
+use backends::{Backend, BoxFuture, Error, Request, Response, Stats, Usage};
+use scenes::{SceneLibrary, Task, TaskId};
+
+use super::tree::{Clock, Tree};
+use super::*;
+use crate::evaluate::{Evaluator, Runner, Stage};
+
+const PPP2: &str = "parkour_pick_place_2/default/place_box_on_table";
+
+fn task(id: &str) -> Task {
+    let lib = SceneLibrary::builtin().expect("scenes");
+    lib.task(&TaskId::parse(id).expect("id")).expect("task")
+}
+
+fn search(backend: Arc<dyn Backend>, settings: Settings, nodes: usize, workers: usize) -> Search {
+    let t = task(PPP2);
+    Search {
+        task: PPP2.into(),
+        system: crate::prompt::render(&t),
+        settings,
+        budget: Budget {
+            nodes,
+            wall_s: None,
+            cost_usd: None,
+        },
+        workers,
+        backend,
+        evaluator: Arc::new(Evaluator::new(t, Stage::Rules, Runner::InProcess)),
+    }
+}
+
+fn builtin() -> Arc<dyn Backend> {
+    Arc::new(backends::builtin::Builtin::new(
+        SceneLibrary::builtin().expect("scenes"),
+    ))
+}
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("runtime")
+}
+
+/// Runs a search to its budget; returns the states saved after every batch too.
+fn grow(s: &Search, from: Option<State>) -> (State, Vec<State>) {
+    let saved = Mutex::new(Vec::new());
+    let state = rt().block_on(async {
+        let mut state = match from {
+            Some(st) => st,
+            None => s.start().await,
+        };
+        let mut save = |st: &State| {
+            saved.lock().unwrap().push(st.clone());
+            Ok(())
+        };
+        s.run(&mut state, &mut save, &|_| {}).await.expect("search");
+        state
+    });
+    (state, saved.into_inner().unwrap())
+}
+
+/// The tree without its wall-clock figures.
+fn timeless(t: &Tree) -> Tree {
+    let mut t = t.clone();
+    for n in &mut t.nodes {
+        n.clock = Clock::default();
+    }
+    t
+}
+
+#[test]
+fn the_same_seed_gives_the_same_tree_with_any_number_of_workers() {
+    let settings = Settings {
+        seed: 5,
+        ..Settings::default()
+    };
+    let (a, _) = grow(&search(builtin(), settings.clone(), 24, 1), None);
+    let (b, _) = grow(&search(builtin(), settings.clone(), 24, 4), None);
+    assert_eq!(a.tree.children(), 24);
+    assert_eq!(timeless(&a.tree), timeless(&b.tree));
+    // The tree is a real search: several parents, both islands, more than one mutation type,
+    // a migration, and programs that reach the goal band.
+    let parents: std::collections::BTreeSet<_> =
+        a.tree.nodes.iter().filter_map(|n| n.parent).collect();
+    assert!(parents.len() >= 3, "{parents:?}");
+    assert!((0..2).all(|k| a.tree.on_island(k).count() > 3));
+    assert!(a.tree.migrations >= 2, "{}", a.tree.migrations);
+    let kinds: std::collections::BTreeSet<_> =
+        a.tree.nodes.iter().map(|n| n.mutation.name()).collect();
+    assert!(kinds.len() >= 3, "{kinds:?}");
+    assert!(a.tree.best().unwrap().score >= 1.0);
+    // Another seed, another tree.
+    let (c, _) = grow(
+        &search(
+            builtin(),
+            Settings {
+                seed: 6,
+                ..settings
+            },
+            24,
+            2,
+        ),
+        None,
+    );
+    assert_ne!(timeless(&a.tree), timeless(&c.tree));
+}
+
+#[test]
+fn a_search_resumed_after_an_interruption_grows_the_same_tree() {
+    let settings = Settings {
+        seed: 9,
+        ..Settings::default()
+    };
+    let (whole, saved) = grow(&search(builtin(), settings.clone(), 20, 2), None);
+    // A kill after the second batch leaves the state saved after it.
+    let at_kill = saved[1].clone();
+    assert_eq!(at_kill.tree.batches, 2);
+    assert_eq!(at_kill.tree.children(), 8);
+    // Through the file, as `--resume` reads it.
+    let dir = std::env::temp_dir().join(format!("md-resume-{}", std::process::id()));
+    let path = dir.join("s.json");
+    checkpoint::save(&path, &at_kill).unwrap();
+    let loaded = checkpoint::load(&path).unwrap();
+    assert_eq!(loaded, at_kill);
+    let (resumed, _) = grow(&search(builtin(), settings, 20, 2), Some(loaded));
+    assert_eq!(timeless(&resumed.tree), timeless(&whole.tree));
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// A backend that answers from a script: `f(request, call index)`.
+type Script = Box<dyn Fn(&Request, usize) -> Result<String, Error> + Send + Sync>;
+
+struct Scripted {
+    f: Script,
+    log: Mutex<Vec<Request>>,
+    cost: f64,
+}
+
+impl Scripted {
+    fn new(
+        f: impl Fn(&Request, usize) -> Result<String, Error> + Send + Sync + 'static,
+    ) -> Arc<Self> {
+        Arc::new(Scripted {
+            f: Box::new(f),
+            log: Mutex::new(vec![]),
+            cost: 0.0,
+        })
+    }
+
+    fn requests(&self) -> Vec<Request> {
+        self.log.lock().unwrap().clone()
+    }
+}
+
+impl Backend for Scripted {
+    fn model(&self) -> String {
+        "scripted".into()
+    }
+
+    fn complete<'a>(&'a self, r: &'a Request) -> BoxFuture<'a, Result<Response, Error>> {
+        Box::pin(async move {
+            let i = {
+                let mut log = self.log.lock().unwrap();
+                log.push(r.clone());
+                log.len() - 1
+            };
+            (self.f)(r, i).map(|text| Response {
+                text,
+                model: "scripted".into(),
+                usage: Usage {
+                    input_tokens: 100,
+                    output_tokens: 10,
+                },
+                cost_usd: self.cost,
+                latency_s: 0.0,
+                retries: 0,
+            })
+        })
+    }
+
+    fn embed<'a>(&'a self, _t: &'a [String]) -> BoxFuture<'a, Result<Vec<Vec<f32>>, Error>> {
+        Box::pin(async { Err(Error::Unsupported("embeddings".into())) })
+    }
+
+    fn stats(&self) -> Stats {
+        Stats::default()
+    }
+}
+
+fn program(block: &str) -> String {
+    format!(
+        "```python\nplan = {{ch: list(seq) for ch, seq in get_initial_mode().items()}}\n# EVOLVE-BLOCK-START\n{block}# EVOLVE-BLOCK-END\nreturn plan\n```\n"
+    )
+}
+
+fn one_island(seed: u64) -> Settings {
+    Settings {
+        seed,
+        islands: 1,
+        batch: 1,
+        ..Settings::default()
+    }
+}
+
+const LONG: &str = "walk(plan, 1)\nappend_mode(plan, left_ee=(15, 1), right_ee=(17, 1))\nappend_mode(plan, white_box=())\nwalk(plan, 1)\nappend_mode(plan, right_sole=())\nappend_mode(plan, right_sole=(2, 1))\nappend_mode(plan, left_sole=())\nappend_mode(plan, left_sole=(2, 1))\nwalk(plan, 1)\nappend_mode(plan, white_box=(6, 8, 1))\n";
+
+#[test]
+fn near_copies_go_to_the_judge_and_rejected_ones_are_resampled() {
+    // Proposal replies: the long plan, then a one-character variant of it (similar, judged
+    // NOT_NOVEL), then a different plan.
+    let variant = LONG.replace("white_box=(6, 8, 1)", "white_box=(6, 8, 1), left_ee=()");
+    let other = "walk(plan, 2)\nappend_mode(plan, left_ee=(16, 1), right_ee=(18, 1))\n".to_string();
+    let proposals = [program(LONG), program(&variant), program(&other)];
+    let b = Scripted::new(move |r, _| match r.purpose {
+        Purpose::Judge => Ok("NOT_NOVEL\nThe same plan with one more release.".into()),
+        _ => {
+            let k = r
+                .tag
+                .split('.')
+                .next()
+                .and_then(|s| s.parse::<usize>().ok())
+                .unwrap_or(0);
+            let attempt = r.tag.contains(".a1.") as usize;
+            Ok(proposals[(k - 1 + attempt).min(2)].clone())
+        }
+    });
+    let (state, _) = grow(&search(b.clone(), one_island(1), 2, 1), None);
+    let second = &state.tree.nodes[2];
+    // The variant was close to node 1, judged NOT_NOVEL, and the resample taken instead.
+    let sim = novelty::cosine(
+        &novelty::text_embedding(LONG),
+        &novelty::text_embedding(&variant),
+    );
+    assert!(sim > 0.95, "{sim}");
+    assert!(
+        second
+            .notes
+            .iter()
+            .any(|n| n.contains("judged NOT_NOVEL against node 1")),
+        "{:?}",
+        second.notes
+    );
+    assert_eq!(edit::evolve_block(&second.program), other);
+    let judges = b
+        .requests()
+        .iter()
+        .filter(|r| r.purpose == Purpose::Judge)
+        .count();
+    assert_eq!(judges, 1);
+    // Calls per node: the first one proposal, the second two proposals and a judge.
+    assert_eq!((state.tree.nodes[1].calls, second.calls), (1, 3));
+    assert_eq!(second.input_tokens, 300);
+}
+
+#[test]
+fn exact_copies_are_rejected_without_a_judge_and_kept_after_the_last_resample() {
+    let b = Scripted::new(|r, _| match r.purpose {
+        Purpose::Judge => Ok("NOVEL".into()),
+        _ => Ok(program(LONG)),
+    });
+    let s = Settings {
+        novelty_resamples: 2,
+        ..one_island(2)
+    };
+    let (state, _) = grow(&search(b.clone(), s, 2, 1), None);
+    let second = &state.tree.nodes[2];
+    assert_eq!(second.calls, 3, "{:?}", second.notes);
+    assert!(
+        second
+            .notes
+            .iter()
+            .any(|n| n.contains("kept after 3 novelty rejections"))
+    );
+    assert!(second.notes.iter().any(|n| n.contains("evaluation reused")));
+    assert!(!b.requests().iter().any(|r| r.purpose == Purpose::Judge));
+}
+
+#[test]
+fn a_patch_that_fails_is_retried_with_its_error_then_resampled() {
+    let good = "Walk further.\n<<<<<<< SEARCH\n# EVOLVE-BLOCK-START\n=======\n# EVOLVE-BLOCK-START\nwalk(plan, 2)\n>>>>>>> REPLACE\n";
+    let b = Scripted::new(move |r, i| {
+        Ok(match i {
+            0 => "<<<<<<< SEARCH\nwalk(plan, 9)\n=======\nwalk(plan, 3)\n>>>>>>> REPLACE\n".into(),
+            1 => {
+                // The retry quotes the error and the failed reply.
+                assert_eq!(r.messages.len(), 3);
+                assert!(
+                    r.messages[2].content.contains("are not in the program"),
+                    "{}",
+                    r.messages[2].content
+                );
+                good.into()
+            }
+            _ => unreachable!(),
+        })
+    });
+    let s = Settings {
+        mix: sampling::MutationMix {
+            diff: 1.0,
+            full: 0.0,
+            crossover: 0.0,
+        },
+        ..one_island(3)
+    };
+    let (state, _) = grow(&search(b.clone(), s.clone(), 1, 1), None);
+    let n = &state.tree.nodes[1];
+    assert_eq!(edit::evolve_block(&n.program), "walk(plan, 2)\n");
+    assert_eq!(n.calls, 2);
+    assert!(n.notes[0].contains("reply not usable"), "{:?}", n.notes);
+    assert!(n.band != crate::scoring::Band::Program, "{}", n.feedback);
+
+    // Prose every time: a retry and two resamples (2 calls each), then a node with no program
+    // that is never a parent.
+    let prose = Scripted::new(|_, _| Ok("I would walk to the box first.".into()));
+    let (state, _) = grow(&search(prose.clone(), s, 3, 1), None);
+    assert_eq!(prose.requests().len(), 3 * 6);
+    for n in &state.tree.nodes[1..] {
+        assert!(n.program.is_empty() && n.score == 0.0, "{n:?}");
+        assert!(
+            n.feedback.contains("no program came back") && n.feedback.contains("no code fence")
+        );
+        assert_eq!(n.parent, Some(0));
+    }
+}
+
+#[test]
+fn backend_faults_are_survived_counted_or_fatal_as_they_should_be() {
+    // Malformed replies on two calls in three: the search goes on and notes them.
+    let flaky = Scripted::new(|_, i| {
+        if i % 3 != 2 {
+            Err(Error::Malformed {
+                url: "http://x".into(),
+                reason: "truncated body".into(),
+            })
+        } else {
+            Ok(program("walk(plan, 1)\n"))
+        }
+    });
+    let (state, _) = grow(&search(flaky, one_island(4), 3, 1), None);
+    assert_eq!(state.tree.children(), 3);
+    assert!(
+        state.tree.nodes[1]
+            .notes
+            .iter()
+            .any(|n| n.contains("truncated body"))
+    );
+    assert!(
+        state
+            .tree
+            .nodes
+            .iter()
+            .skip(1)
+            .any(|n| !n.program.is_empty())
+    );
+
+    // A missing replay record ends the search with the state at the last batch boundary.
+    let strict = Scripted::new(|_, i| {
+        if i < 2 {
+            Ok(program(&format!("walk(plan, {})\n", i + 1)))
+        } else {
+            Err(Error::ReplayMissing {
+                file: "r.jsonl".into(),
+                key: "abc".into(),
+                what: "x".into(),
+            })
+        }
+    });
+    let s = search(strict, one_island(5), 5, 1);
+    let r = rt().block_on(async {
+        let mut st = s.start().await;
+        let out = s.run(&mut st, &mut |_| Ok(()), &|_| {}).await;
+        (st, out)
+    });
+    assert!(matches!(
+        r.1,
+        Err(SearchError::Backend(Error::ReplayMissing { .. }))
+    ));
+    assert_eq!(r.0.tree.children(), 2);
+    assert_eq!(r.0.tree.batches, 2);
+}
+
+#[test]
+fn the_cost_ceiling_stops_the_search() {
+    let b = Arc::new(Scripted {
+        f: Box::new(|_, i| Ok(program(&format!("walk(plan, {})\n", i + 1)))),
+        log: Mutex::new(vec![]),
+        cost: 0.4,
+    });
+    let metered: Arc<dyn Backend> = Arc::new(backends::meter::Metered::new(
+        b,
+        vec![backends::meter::CostMeter::new("search", Some(1.0))],
+    ));
+    let s = search(metered, one_island(6), 10, 1);
+    let (state, stop) = rt().block_on(async {
+        let mut st = s.start().await;
+        let stop = s
+            .run(&mut st, &mut |_| Ok(()), &|_| {})
+            .await
+            .expect("search");
+        (st, stop)
+    });
+    assert_eq!(stop, Stop::Cost);
+    // 0.4 + 0.4 + 0.4 passes the ceiling after the third call; the fourth is refused.
+    assert_eq!(state.tree.children(), 3);
+    let spent: f64 = state.tree.nodes.iter().map(|n| n.cost_usd).sum();
+    assert!((spent - 1.2).abs() < 1e-9, "{spent}");
+}
+
+#[test]
+fn without_text_feedback_prompts_and_requests_carry_no_feedback() {
+    let b = Scripted::new(|_, i| Ok(program(&format!("walk(plan, {})\n", i + 1))));
+    let s = Settings {
+        text_feedback: false,
+        ..one_island(7)
+    };
+    let (state, _) = grow(&search(b.clone(), s, 4, 1), None);
+    assert!(state.tree.nodes.iter().all(|n| !n.feedback.is_empty()));
+    for r in b.requests() {
+        let text = &r.messages[0].content;
+        assert!(!text.contains("Evaluator feedback"), "{text}");
+        if let Purpose::Propose {
+            parent_feedback, ..
+        } = &r.purpose
+        {
+            assert!(parent_feedback.is_empty());
+        }
+    }
+    // Single call: every proposal a full rewrite of the root.
+    let b = Scripted::new(|_, i| Ok(program(&format!("walk(plan, {})\n", i + 1))));
+    let s = Settings {
+        single_call: true,
+        ..Settings::default()
+    };
+    let (state, _) = grow(&search(b, s, 4, 1), None);
+    for n in state.tree.nodes.iter().filter(|n| n.parent.is_some()) {
+        assert_eq!(n.mutation, tree::Mutation::Full);
+        assert!(state.tree.nodes[n.parent.unwrap()].mutation == tree::Mutation::Root);
+    }
+}
