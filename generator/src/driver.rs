@@ -179,6 +179,7 @@ pub fn run(task: &Task, o: &SearchOptions) -> Result<(State, Summary), DriverErr
         SearchError::Backend(b) if b.is_bad_input() => DriverError::BadInput(b.to_string()),
         SearchError::Backend(b) => DriverError::Internal(b.to_string()),
         SearchError::Checkpoint(c) => DriverError::BadInput(c),
+        SearchError::Internal(m) => DriverError::Internal(m),
     })?;
     if let Some(p) = &paths {
         datasets::nodes::write(&p.nodes, &rows(&state, &id)).map_err(DriverError::BadInput)?;

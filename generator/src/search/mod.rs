@@ -172,9 +172,13 @@ pub enum SearchError {
     /// A checkpoint cannot be written.
     #[error("{0}")]
     Checkpoint(String),
+    /// A bug of ours.
+    #[error("{0}")]
+    Internal(String),
 }
 
 /// One search: a task, a backend, an evaluator and the settings.
+#[derive(Clone)]
 pub struct Search {
     /// The task id (`scene/variation/goal`).
     pub task: String,
@@ -235,27 +239,33 @@ impl Spent {
 
 /// Shared by the proposals of a run.
 struct Run {
-    search: SearchRef,
+    search: Search,
     embeddings: Embeddings,
     pool: Arc<Semaphore>,
     /// Evaluations of this run by program text.
     cache: Arc<Mutex<HashMap<String, Arc<OnceCell<Node>>>>>,
 }
 
-/// The parts of `Search` a spawned proposal needs ('static).
-#[derive(Clone)]
-struct SearchRef {
-    task: String,
-    system: String,
-    settings: Settings,
-    backend: Arc<dyn Backend>,
-    evaluator: Arc<Evaluator>,
+/// A backend failure that ends the proposal (and the search).
+enum Halt {
+    /// The cost ceiling is reached.
+    Stop,
+    /// The backend cannot serve this search.
+    Fatal(BackendError),
+}
+
+impl From<Halt> for Slot {
+    fn from(h: Halt) -> Slot {
+        match h {
+            Halt::Stop => Slot::Stop,
+            Halt::Fatal(e) => Slot::Fatal(e),
+        }
+    }
 }
 
 /// A backend failure inside a proposal.
 enum CallError {
-    Stop,
-    Fatal(BackendError),
+    Halt(Halt),
     /// Worth a resample.
     Soft(String),
 }
@@ -263,8 +273,8 @@ enum CallError {
 impl From<BackendError> for CallError {
     fn from(e: BackendError) -> Self {
         match e {
-            BackendError::CostCeiling { .. } => CallError::Stop,
-            e if e.is_bad_input() => CallError::Fatal(e),
+            BackendError::CostCeiling { .. } => CallError::Halt(Halt::Stop),
+            e if e.is_bad_input() => CallError::Halt(Halt::Fatal(e)),
             e => CallError::Soft(e.to_string()),
         }
     }
@@ -320,18 +330,12 @@ impl Search {
         save: &mut dyn FnMut(&State) -> Result<(), String>,
         progress: &(dyn Fn(&Tree) + Sync),
     ) -> Result<Stop, SearchError> {
-        let run = Run {
-            search: SearchRef {
-                task: self.task.clone(),
-                system: self.system.clone(),
-                settings: self.settings.clone(),
-                backend: self.backend.clone(),
-                evaluator: self.evaluator.clone(),
-            },
+        let run = Arc::new(Run {
+            search: self.clone(),
             embeddings: state.embeddings,
             pool: Arc::new(Semaphore::new(self.workers.max(1))),
             cache: Arc::default(),
-        };
+        });
         let started = Instant::now();
         let before = state.elapsed_s;
         let elapsed = |s: &Instant| before + s.elapsed().as_secs_f64();
@@ -350,29 +354,29 @@ impl Search {
             let handles: Vec<_> = draws
                 .into_iter()
                 .map(|d| {
-                    let (r, snap) = (run.clone_ref(), snapshot.clone());
+                    let (r, snap) = (run.clone(), snapshot.clone());
                     tokio::spawn(async move { r.propose(&snap, d).await })
                 })
                 .collect();
             let mut slots = Vec::with_capacity(handles.len());
+            let mut fatal = None;
             for h in handles {
-                slots.push(match h.await {
-                    Ok(s) => s,
-                    Err(e) => Slot::Fatal(BackendError::Plugin {
-                        lib: "search".into(),
-                        reason: format!("a proposal task failed: {e}"),
-                    }),
-                });
+                match h.await {
+                    Ok(Slot::Fatal(e)) => fatal = fatal.or(Some(SearchError::Backend(e))),
+                    Ok(s) => slots.push(s),
+                    Err(e) => {
+                        fatal = fatal.or(Some(SearchError::Internal(format!(
+                            "a proposal failed inside the search: {e}"
+                        ))))
+                    }
+                }
             }
             // A fatal failure drops the whole batch: the state stays at the last batch
             // boundary, so a resumed search redraws this batch from the same tree.
-            if let Some(e) = slots.iter().find_map(|s| match s {
-                Slot::Fatal(e) => Some(e.clone()),
-                _ => None,
-            }) {
+            if let Some(e) = fatal {
                 state.elapsed_s = elapsed(&started);
                 save(state).map_err(SearchError::Checkpoint)?;
-                return Err(SearchError::Backend(e));
+                return Err(e);
             }
             let mut stopped = false;
             for s in slots {
@@ -496,17 +500,6 @@ fn internal_failure(n: &mut Node, what: &str) {
 }
 
 impl Run {
-    fn clone_ref(&self) -> Arc<Run> {
-        Arc::new(Run {
-            search: self.search.clone(),
-            embeddings: self.embeddings,
-            pool: self.pool.clone(),
-            cache: self.cache.clone(),
-        })
-    }
-}
-
-impl Run {
     async fn call(&self, req: &Request, spent: &mut Spent) -> Result<String, CallError> {
         let r = self.search.backend.complete(req).await?;
         spent.add(&r);
@@ -549,7 +542,7 @@ impl Run {
         attempt: u32,
         spent: &mut Spent,
         notes: &mut Vec<String>,
-    ) -> Result<Result<edit::Child, String>, CallError> {
+    ) -> Result<Result<edit::Child, String>, Halt> {
         let s = &self.search.settings;
         let parent = &tree.nodes[d.parent];
         let ctx = prompts::Context {
@@ -584,7 +577,7 @@ impl Run {
                         last = format!("the backend failed: {e}");
                         break;
                     }
-                    Err(e) => return Err(e),
+                    Err(CallError::Halt(h)) => return Err(h),
                 };
                 match edit::child(&parent.program, &text) {
                     Ok(c) => return Ok(Ok(c)),
@@ -607,17 +600,19 @@ impl Run {
         island: usize,
         block: &str,
         notes: &mut Vec<String>,
-    ) -> (Vec<f32>, Option<(usize, f64)>) {
+    ) -> Result<(Vec<f32>, Option<(usize, f64)>), Halt> {
         let v = match self.embeddings {
             Embeddings::Builtin => novelty::text_embedding(block),
             Embeddings::Backend => match self.search.backend.embed(&[block.to_string()]).await {
                 Ok(mut v) if v.len() == 1 => v.swap_remove(0),
+                Err(e) if e.is_bad_input() => return Err(Halt::Fatal(e)),
+                Err(BackendError::CostCeiling { .. }) => return Err(Halt::Stop),
                 other => {
                     let why = other
                         .err()
                         .map_or_else(|| "wrong count".to_string(), |e| e.to_string());
                     notes.push(format!("no embedding ({why}): novelty not checked"));
-                    return (vec![], None);
+                    return Ok((vec![], None));
                 }
             },
         };
@@ -629,7 +624,7 @@ impl Run {
                 Some(b) if b.1 >= x.1 => Some(b),
                 _ => Some(x),
             });
-        (v, nearest)
+        Ok((v, nearest))
     }
 
     async fn propose(&self, tree: &Tree, d: Draw) -> Slot {
@@ -655,12 +650,13 @@ impl Run {
                     chosen = None;
                     break;
                 }
-                Err(CallError::Stop) => return Slot::Stop,
-                Err(CallError::Fatal(e)) => return Slot::Fatal(e),
-                Err(CallError::Soft(_)) => unreachable!("obtain turns soft errors into text"),
+                Err(h) => return h.into(),
             };
             let block = edit::evolve_block(&child.program);
-            let (v, nearest) = self.similarity(tree, d.island, &block, &mut notes).await;
+            let (v, nearest) = match self.similarity(tree, d.island, &block, &mut notes).await {
+                Ok(x) => x,
+                Err(h) => return h.into(),
+            };
             let sim = nearest.map(|x| x.1);
             let last = attempt == s.novelty_resamples;
             let same = tree.on_island(d.island).find(|m| {
@@ -701,8 +697,7 @@ impl Run {
                             false
                         }
                     },
-                    Err(CallError::Stop) => return Slot::Stop,
-                    Err(CallError::Fatal(e)) => return Slot::Fatal(e),
+                    Err(CallError::Halt(h)) => return h.into(),
                     Err(CallError::Soft(e)) => {
                         notes.push(format!("novelty judge failed ({e}): kept"));
                         false
