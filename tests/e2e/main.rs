@@ -11,6 +11,8 @@ mod ik;
 // The fault-injecting server of the backends' tests, here behind a whole search.
 #[path = "../../backends/tests/loopback/server.rs"]
 mod loopback_server;
+#[path = "../../backends/tests/loopback/plugin_build.rs"]
+mod plugin_build;
 mod robot;
 mod search;
 

@@ -222,16 +222,22 @@ fn bad_search_input_is_named_and_exits_2() {
     }
 }
 
-#[test]
-fn a_search_through_a_faulty_server_survives_and_counts_every_fault() {
-    use super::loopback_server::{Fault, Server};
-    use std::sync::atomic::{AtomicUsize, Ordering};
+/// The loopback server, on a runtime of its own that lives as long as the test keeps it.
+fn loopback() -> (tokio::runtime::Runtime, super::loopback_server::Server) {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
         .build()
         .expect("runtime");
-    let server = rt.block_on(Server::start());
+    let server = rt.block_on(super::loopback_server::Server::start());
+    (rt, server)
+}
+
+#[test]
+fn a_search_through_a_faulty_server_survives_and_counts_every_fault() {
+    use super::loopback_server::Fault;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let (_rt, server) = loopback();
     let n = AtomicUsize::new(0);
     server.answer_with(move |_| {
         let k = n.fetch_add(1, Ordering::Relaxed) % 4 + 1;
@@ -294,4 +300,80 @@ fn a_search_through_a_faulty_server_survives_and_counts_every_fault() {
         seen.iter()
             .all(|s| s.path == "/v1/chat/completions" && s.body["model"] == "local-test")
     );
+}
+
+#[test]
+fn a_search_through_the_anthropic_api_sends_the_key_and_never_writes_it() {
+    let (_rt, server) = loopback();
+    server.answer_with(|_| {
+        "Plan: walk.\n\n```python\nplan = {ch: list(seq) for ch, seq in get_initial_mode().items()}\n# EVOLVE-BLOCK-START\nwalk(plan, 2)\n# EVOLVE-BLOCK-END\nreturn plan\n```\n".into()
+    });
+    let out = scratch("anthropic");
+    let key = "sk-ant-test-5f1e9c";
+    let run = Command::new(env!("CARGO_BIN_EXE_motiondisco"))
+        .args([
+            "search",
+            PPP2,
+            "--backend",
+            "anthropic",
+            "--base-url",
+            &server.url(),
+        ])
+        .args([
+            "--model",
+            "claude-test",
+            "--stage",
+            "rules",
+            "--budget",
+            "3",
+            "--json",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .env("ANTHROPIC_API_KEY", key)
+        .output()
+        .expect("runs");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&run.stdout),
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let v = json_of(&run);
+    assert_eq!(v["nodes"], 3);
+    assert_eq!(v["model"], "claude-test");
+    let seen = server.seen();
+    assert!(
+        seen.iter()
+            .all(|s| s.path == "/v1/messages" && s.header("x-api-key") == Some(key))
+    );
+    assert!(seen.iter().all(|s| s.header("anthropic-version").is_some()));
+    // 100 prompt and 20 reply tokens per exchange, as the server counts them.
+    assert_eq!(v["tokens"].as_u64(), Some(120 * seen.len() as u64));
+    assert!(!text.contains(key));
+    for f in [state_file(&out, 0), nodes_file(&out, 0)] {
+        let bytes = std::fs::read(&f).expect("written");
+        assert!(
+            !bytes.windows(key.len()).any(|w| w == key.as_bytes()),
+            "{}",
+            f.display()
+        );
+    }
+    let _ = std::fs::remove_dir_all(out);
+}
+
+#[test]
+fn a_search_through_the_example_plugin_uses_its_embeddings() {
+    let lib = super::plugin_build::build_example_plugin();
+    let spec = format!("plugin:{}", lib.display());
+    let out = scratch("plugin");
+    let v = json_of(&search_cmd(&spec, 2, 4, &out, &[]).output().expect("runs"));
+    assert_eq!(v["nodes"], 4);
+    assert_eq!(v["model"], "example-plugin/1");
+    assert_eq!(v["embeddings"], "backend");
+    // The plugin hands back its parent unchanged: every child copies a node of its island,
+    // so each is rejected, resampled three times, and kept: four calls per node.
+    let rows = tree(&out, 2);
+    assert_eq!(rows.len(), 6);
+    assert_eq!(v["llm_calls"], 16, "{v}");
+    let _ = std::fs::remove_dir_all(out);
 }

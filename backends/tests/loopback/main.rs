@@ -1,5 +1,6 @@
 //! The HTTP backends, record/replay, cost ceilings and plugins against a loopback server.
 
+mod plugin_build;
 mod server;
 
 use std::sync::Arc;
@@ -9,6 +10,7 @@ use backends::http::{Api, HttpBackend, HttpSettings, Pricing, RetrySettings, Sec
 use backends::meter::{CostMeter, Metered};
 use backends::replay::{Recorder, Replay};
 use backends::{Backend, Error, Message, Purpose, Request};
+use plugin_build::build_example_plugin;
 use server::{Fault, Server};
 
 const KEY: &str = "sk-test-DO-NOT-LEAK-1234";
@@ -295,33 +297,6 @@ async fn cost_ceilings_stop_new_calls_per_search_and_per_sweep() {
     );
     assert_eq!(s.seen().len(), 3);
     assert!((sweep.spent() - 0.006).abs() < 1e-12);
-}
-
-/// Builds the example plugin (in its own target directory: the one running these tests is
-/// locked by cargo) and returns the library's path.
-fn build_example_plugin() -> std::path::PathBuf {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let target = root.join("target/plugin-example");
-    let status = std::process::Command::new(env!("CARGO"))
-        .args([
-            "build",
-            "-q",
-            "-p",
-            "motiondisco-plugin-example",
-            "--target-dir",
-        ])
-        .arg(&target)
-        .current_dir(&root)
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let lib = target.join(format!(
-        "debug/{}motiondisco_plugin_example{}",
-        std::env::consts::DLL_PREFIX,
-        std::env::consts::DLL_SUFFIX
-    ));
-    assert!(lib.exists(), "{}", lib.display());
-    lib
 }
 
 #[tokio::test]
