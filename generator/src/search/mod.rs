@@ -642,12 +642,20 @@ impl Run {
         let mut spent = Spent::default();
         let mut notes = Vec::new();
         let mut chosen: Option<(edit::Child, Vec<f32>, Option<f64>)> = None;
+        // The last candidate rejected as not novel: kept if a resample gives no program.
+        let mut rejected_last = None;
         for attempt in 0..=s.novelty_resamples {
             let child = match self.obtain(tree, &d, attempt, &mut spent, &mut notes).await {
                 Ok(Ok(c)) => c,
                 Ok(Err(e)) => {
-                    n.feedback = format!("band program (score 0): no program came back: {e}");
-                    chosen = None;
+                    chosen = rejected_last.take();
+                    if chosen.is_some() {
+                        notes.push(
+                            "the resample gave no program: the rejected candidate kept".into(),
+                        );
+                    } else {
+                        n.feedback = format!("band program (score 0): no program came back: {e}");
+                    }
                     break;
                 }
                 Err(h) => return h.into(),
@@ -707,6 +715,7 @@ impl Run {
                 false
             };
             if rejected && !last {
+                rejected_last = Some((child, v, sim));
                 continue;
             }
             if rejected {

@@ -443,3 +443,30 @@ fn without_text_feedback_prompts_and_requests_carry_no_feedback() {
         assert!(state.tree.nodes[n.parent.unwrap()].mutation == tree::Mutation::Root);
     }
 }
+
+#[test]
+fn a_resample_that_gives_no_program_keeps_the_rejected_candidate() {
+    // Node 1 gets the long plan; node 2's first reply copies it (rejected), and every
+    // resample after that is prose.
+    let b = Scripted::new(|r, _| {
+        if r.tag.starts_with("2.a0.") || r.tag.starts_with("1.") {
+            Ok(program(LONG))
+        } else {
+            Ok("Let me think about the plan again.".into())
+        }
+    });
+    let (state, _) = grow(&search(b, one_island(8), 2, 1), None);
+    let second = &state.tree.nodes[2];
+    assert_eq!(edit::evolve_block(&second.program), LONG);
+    // One proposal, then a retry and two resamples of prose (6 calls).
+    assert_eq!(second.calls, 7, "{:?}", second.notes);
+    assert!(
+        second
+            .notes
+            .iter()
+            .any(|n| n.contains("the rejected candidate kept")),
+        "{:?}",
+        second.notes
+    );
+    assert!(second.band != crate::scoring::Band::Program);
+}
