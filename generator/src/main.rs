@@ -11,8 +11,8 @@ use serde_json::json;
 use generator::driver::{self, DriverError};
 use generator::evaluate::{Evaluator, Runner, Stage};
 use generator::{prompt, search};
-use scenes::program::isolate::{Worker, evaluate_isolated, serve};
-use scenes::program::{ErrorKind, Limits, ProgramError};
+use scenes::program::isolate::{Worker, serve};
+use scenes::program::{ErrorKind, ProgramError};
 use scenes::{ContactPlan, SceneLibrary, Task, TaskId};
 
 #[derive(Parser)]
@@ -334,8 +334,8 @@ fn run_program(task: &Task, path: &Path) -> anyhow::Result<Result<ContactPlan, P
         Ok(s) => s,
         Err(e) => return Ok(Err(e)),
     };
-    let w = worker()?;
-    Ok(evaluate_isolated(&w, &task.scene, &src, &Limits::default()).map(|(p, _)| p))
+    let evaluator = Evaluator::new(task.clone(), Stage::Rules, Runner::Sandbox(worker()?));
+    Ok(evaluator.run(&src))
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
