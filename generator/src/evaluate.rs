@@ -1,5 +1,6 @@
 //! One program through the stages: run it (sandboxed), check the static rules and the goal,
-//! then the kinematic check. Shared by `check` and the search.
+//! then the kinematic check, then the trajectory optimisation. Shared by `check` and the
+//! search.
 
 use std::time::{Duration, Instant};
 
@@ -9,7 +10,7 @@ use scenes::program::isolate::{Worker, evaluate_isolated};
 use scenes::program::{Limits, ProgramError, evaluate};
 use scenes::{ContactPlan, Task};
 
-use crate::scoring::{Evaluation, score_ik, score_rules};
+use crate::scoring::{Evaluation, score_ik, score_rules, score_to};
 
 /// The deepest stage an evaluation runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -19,6 +20,8 @@ pub enum Stage {
     Rules,
     /// ... and the kinematic feasibility check.
     Ik,
+    /// ... and the trajectory optimisation.
+    To,
 }
 
 /// Where plan programs run.
@@ -40,6 +43,8 @@ pub struct Timing {
     pub rules: Duration,
     /// The kinematic check, when it ran.
     pub ik: Option<Duration>,
+    /// The trajectory optimisation, when it ran.
+    pub to: Option<Duration>,
 }
 
 /// What one evaluation found.
@@ -49,6 +54,8 @@ pub struct Outcome {
     pub eval: Evaluation,
     /// The kinematic check's report, when it ran.
     pub ik: Option<solver::ik::Report>,
+    /// The trajectory optimisation's report, when it ran.
+    pub to: Option<solver::to::Report>,
     /// Stage timings.
     pub timing: Timing,
 }
@@ -61,6 +68,7 @@ pub struct Evaluator {
     limits: Limits,
     model: Option<robots::Model>,
     ik: solver::ik::Settings,
+    to: solver::to::Settings,
 }
 
 /// Stack of the in-process evaluation thread (the parser recurses with nesting).
@@ -70,7 +78,7 @@ impl Evaluator {
     /// An evaluator of `task` up to `stage`, running programs with `runner`.
     pub fn new(task: Task, stage: Stage, runner: Runner) -> Self {
         // The model only for the stages that use it.
-        let model = (stage == Stage::Ik).then(robots::g1::model);
+        let model = (stage != Stage::Rules).then(robots::g1::model);
         Evaluator {
             task,
             stage,
@@ -78,6 +86,7 @@ impl Evaluator {
             limits: Limits::default(),
             model,
             ik: solver::ik::Settings::default(),
+            to: solver::to::Settings::default(),
         }
     }
 
@@ -138,13 +147,23 @@ impl Evaluator {
             None => (eval, None),
         };
         let ik_time = ik.as_ref().map(|_| t2.elapsed());
+        let t3 = Instant::now();
+        let (eval, to) = match (&self.model, &ik) {
+            (Some(m), Some(r)) if self.stage == Stage::To => {
+                score_to(&self.task, m, eval, r, &self.to)
+            }
+            _ => (eval, None),
+        };
+        let to_time = to.as_ref().map(|_| t3.elapsed());
         Outcome {
             eval,
             ik,
+            to,
             timing: Timing {
                 program,
                 rules,
                 ik: ik_time,
+                to: to_time,
             },
         }
     }

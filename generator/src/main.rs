@@ -252,6 +252,7 @@ impl From<StageArg> for Stage {
         match s {
             StageArg::Rules => Stage::Rules,
             StageArg::Ik => Stage::Ik,
+            StageArg::To => Stage::To,
         }
     }
 }
@@ -262,6 +263,8 @@ enum StageArg {
     Rules,
     /// ... and the kinematic feasibility check.
     Ik,
+    /// ... and the trajectory optimisation.
+    To,
 }
 
 /// Bad input: exit code 2.
@@ -481,17 +484,17 @@ fn cmd_check(
     json: bool,
     knots: Option<&Path>,
 ) -> anyhow::Result<()> {
-    if knots.is_some() && stage != StageArg::Ik {
+    if knots.is_some() && stage == StageArg::Rules {
         return Err(bad(
-            "--knots needs --stage ik: the knots are the kinematic check's solution",
+            "--knots needs --stage ik or to: the knots are the kinematic check's solution",
         ));
     }
     let t0 = Instant::now();
     let src = read_program(path)?;
     let evaluator = Evaluator::new(task.clone(), stage.into(), Runner::Sandbox(worker()?));
     let out = evaluator.evaluate_run(|| src.and_then(|s| evaluator.run(&s)));
-    let (ev, ik, model) = (out.eval, out.ik, evaluator.model());
-    let (t_program, t_rules, t_ik) = (out.timing.program, out.timing.rules, out.timing.ik);
+    let (ev, ik, to, model) = (out.eval, out.ik, out.to, evaluator.model());
+    let t = out.timing;
     if let Some(file) = knots {
         // No knots when the check never ran (the plan stopped at an earlier band): an empty
         // list says so rather than a missing file.
@@ -515,8 +518,8 @@ fn cmd_check(
                 "program_error": ev.program_error,
                 "violations": ev.violations,
                 "ik": ik.as_ref().map(generator::scoring::ik_json),
-                "to": null,
-                "timing_ms": { "program": ms(t_program), "rules": ms(t_rules), "ik": t_ik.map(ms), "total": ms(t0.elapsed()) },
+                "to": to.as_ref().map(generator::scoring::to_json),
+                "timing_ms": { "program": ms(t.program), "rules": ms(t.rules), "ik": t.ik.map(ms), "to": t.to.map(ms), "total": ms(t0.elapsed()) },
             })
         );
     } else {

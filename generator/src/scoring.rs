@@ -206,6 +206,84 @@ pub fn score_ik(
     )
 }
 
+/// J_ref of DESIGN.md section 7: the TO cost that scores 2.5.
+pub const J_REF: f64 = 10.0;
+
+/// Runs the TO on an evaluation the kinematic check found feasible and scores it: 2 when the
+/// TO does not converge, else `2 + 1/(1 + J/J_ref)` (band valid). Evaluations that stopped
+/// earlier are returned unchanged, with no report.
+pub fn score_to(
+    task: &Task,
+    model: &robots::Model,
+    ev: Evaluation,
+    ik: &solver::ik::Report,
+    settings: &solver::to::Settings,
+) -> (Evaluation, Option<solver::to::Report>) {
+    let Some(plan) = ev.plan.as_ref().filter(|_| ik.feasible) else {
+        return (ev, None);
+    };
+    let report =
+        match solver::to::optimize(&task.scene, model, plan, &task.goal().targets, ik, settings) {
+            Ok(r) => r,
+            Err(e) => {
+                let feedback = format!(
+                    "band to (score 2.00): {} The trajectory optimisation could not start ({e:?}).",
+                    ik.feedback
+                );
+                return (
+                    Evaluation {
+                        score: 2.0,
+                        band: Band::To,
+                        feedback,
+                        ..ev
+                    },
+                    None,
+                );
+            }
+        };
+    let (score, band) = if report.converged {
+        (2.0 + 1.0 / (1.0 + report.cost / J_REF), Band::Valid)
+    } else {
+        (2.0, Band::To)
+    };
+    let feedback = format!(
+        "band {} (score {score:.3}): {} {}",
+        band.name(),
+        ik.feedback,
+        report.feedback
+    );
+    (
+        Evaluation {
+            score,
+            band,
+            feedback,
+            ..ev
+        },
+        Some(report),
+    )
+}
+
+/// The `to` object of `check --json` (DESIGN.md section 12).
+pub fn to_json(report: &solver::to::Report) -> serde_json::Value {
+    serde_json::json!({
+        "converged": report.converged,
+        "status": format!("{:?}", report.status),
+        "cost": report.cost,
+        "residual": report.residual,
+        "jerk": report.jerk,
+        "iterations": report.iterations,
+        "max_violation": report.max_violation,
+        "worst": report.worst,
+        "durations": report.durations,
+        "duration": report.durations.iter().sum::<f64>(),
+        "knots": report.knots,
+        "variables": report.variables,
+        "frames": report.trajectory.frames.len(),
+        "fps": report.trajectory.fps,
+        "feedback": report.feedback,
+    })
+}
+
 /// The `ik` object of `check --json` (DESIGN.md section 12).
 pub fn ik_json(report: &solver::ik::Report) -> serde_json::Value {
     let cause = report.cause.as_ref().map(|c| {

@@ -68,7 +68,10 @@ const TOP_KEYS: &[&str] = &[
     "variations",
 ];
 const ROBOT_KEYS: &[&str] = &["base_xyz", "base_yaw"];
-const OBJECT_KEYS: &[&str] = &["name", "kind", "motion", "xyz", "size"];
+const OBJECT_KEYS: &[&str] = &["name", "kind", "motion", "xyz", "size", "mass"];
+
+/// Mass of a movable object whose scene file gives none, kg.
+pub const DEFAULT_MASS: f64 = 2.0;
 const GOAL_KEYS: &[&str] = &["name", "text", "final", "continuous"];
 const CONTINUOUS_KEYS: &[&str] = &["name", "objects", "base_xy"];
 const VARIATION_KEYS: &[&str] = &[
@@ -261,6 +264,19 @@ pub fn parse_scene(file: &str, text: &str) -> Result<Scene, SceneError> {
                 format!("half-extents must be positive, found {bad}"),
             ));
         }
+        // Scene files may give a movable object's mass; SCENES.md gives none, and 2 kg is
+        // what the benchmark's boxes (empty cardboard and plastic crates) weigh.
+        let mass = match t.get("mass") {
+            Some(v) => as_f64(&cx, &c, "mass", v)?,
+            None => DEFAULT_MASS,
+        };
+        if !(mass > 0.0 && mass.is_finite()) {
+            return Err(cx.err(
+                &c,
+                Some("mass"),
+                format!("mass must be positive, found {mass}"),
+            ));
+        }
         let nf = shape.faces().len() as u32;
         objects.push(Object {
             name: oname,
@@ -268,6 +284,7 @@ pub fn parse_scene(file: &str, text: &str) -> Result<Scene, SceneError> {
             xyz,
             shape,
             first_env_id: next_env,
+            mass,
         });
         next_env += nf;
     }

@@ -28,6 +28,8 @@ pub struct Object {
     pub shape: Shape,
     /// env_id of this object's first feature.
     pub first_env_id: u32,
+    /// Mass, kg (the TO's object dynamics; fixed objects never move).
+    pub mass: f64,
 }
 
 impl Object {

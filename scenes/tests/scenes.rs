@@ -160,7 +160,7 @@ fn loader_errors_name_the_file_object_and_field() {
                 "size = [0.1, 0.1, 0.1]",
                 "size = [0.1, 0.1, 0.1]\ncolour = \"red\"",
             ),
-            "test/mini.toml: object 'crate': field 'colour': unknown key (expected one of: name, kind, motion, xyz, size)",
+            "test/mini.toml: object 'crate': field 'colour': unknown key (expected one of: name, kind, motion, xyz, size, mass)",
         ),
         (
             MINI.replace("name = \"crate\"", "name = \"floor\""),
@@ -189,6 +189,10 @@ fn loader_errors_name_the_file_object_and_field() {
         (
             MINI.replace("crate = \"free\"", "crate = \"bottom on crate.top\""),
             "test/mini.toml: goal 'lift': field 'final.crate': an object cannot rest on itself",
+        ),
+        (
+            MINI.replace("motion = \"movable\"", "motion = \"movable\"\nmass = -1.5"),
+            "test/mini.toml: object 'crate': field 'mass': mass must be positive, found -1.5",
         ),
         (
             MINI.replace("motion = \"movable\"", "motion = \"loose\""),
@@ -504,4 +508,16 @@ fn program_failures_are_structured() {
         "{}",
         e.message
     );
+}
+
+#[test]
+fn a_movable_objects_mass_is_read_or_defaults_to_2_kg() {
+    let crate_mass = |text: &str| {
+        let s = parse_scene("test/mini.toml", text).expect("loads");
+        s.objects[s.object_index("crate").expect("crate")].mass
+    };
+    assert_eq!(crate_mass(MINI), scenes::load::DEFAULT_MASS);
+    assert_eq!(scenes::load::DEFAULT_MASS, 2.0);
+    let heavy = MINI.replace("motion = \"movable\"", "motion = \"movable\"\nmass = 5.5");
+    assert_eq!(crate_mass(&heavy), 5.5);
 }

@@ -1,8 +1,10 @@
 //! Kinematic feasibility and kinodynamic trajectory optimisation of contact plans
-//! (DESIGN.md sections 5 and 6). The kinematic check lives in [`ik`]; the TO arrives with
-//! its issue.
+//! (DESIGN.md sections 5 and 6): the kinematic check in [`ik`], the TO in [`to`], both solved
+//! by the SQP of [`sqp`] over clarabel QPs ([`qp`]).
 #![warn(missing_docs)]
 
 pub mod collision;
 pub mod ik;
 pub mod qp;
+pub mod sqp;
+pub mod to;

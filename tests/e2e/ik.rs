@@ -2,7 +2,7 @@
 
 use serde_json::Value;
 
-use crate::{PPP2, fixture, motiondisco};
+use crate::{PPP2, fixture, motiondisco, run_json};
 
 fn check_ik(file: &str) -> Value {
     check_ik_with(file, &[])
@@ -25,14 +25,7 @@ fn check_task(task: &str, file: &str, extra: &[&str]) -> Value {
         "--json",
     ];
     args.extend_from_slice(extra);
-    let out = motiondisco(&args);
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("one JSON object")
+    run_json(&args)
 }
 
 #[test]

@@ -15,6 +15,7 @@ mod loopback_server;
 mod plugin_build;
 mod robot;
 mod search;
+mod to;
 
 const PPP2: &str = "parkour_pick_place_2/default/place_box_on_table";
 /// A hang guard, not a speed target: the budgets themselves are 0.5 s of wall time.
@@ -31,6 +32,18 @@ fn motiondisco(args: &[&str]) -> Output {
         .args(args)
         .output()
         .expect("the motiondisco binary runs")
+}
+
+/// Runs the binary with `args`, expecting exit 0 and one JSON object on stdout.
+fn run_json(args: &[&str]) -> Value {
+    let out = motiondisco(args);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("one JSON object")
 }
 
 /// `check --json` on a fixture: the JSON verdict and the wall time.

@@ -472,6 +472,7 @@ fn fill_evaluation(n: &mut Node, o: &crate::evaluate::Outcome) {
     n.modes = o.eval.plan.as_ref().map(|p| p.len());
     n.feasible = o.ik.as_ref().is_some_and(|r| r.feasible);
     n.valid = o.eval.band == Band::Valid;
+    n.cost = o.to.as_ref().filter(|r| r.converged).map(|r| r.cost);
 }
 
 fn copy_evaluation(n: &mut Node, from: &Node) {

@@ -70,6 +70,8 @@ pub struct Report {
     pub feedback: String,
     /// Knots of the last feasible solve (the whole plan when feasible, else the prefix).
     pub knots: Vec<KnotOut>,
+    /// Phase variables of that solve, in the layout's phase order (the TO's warm start).
+    pub phases: Vec<Vec<f64>>,
     /// QP solves over all solves.
     pub iterations: usize,
     /// Number of prefix solves (1 when the whole plan is feasible).
@@ -167,6 +169,7 @@ pub fn check(scene: &Scene, model: &Model, plan: &ContactPlan, settings: &Settin
         cause: None,
         feedback: format!("The full contact sequence is kinematically feasible ({k} modes)."),
         knots: knots_out(scene, a),
+        phases: a.state.phase.clone(),
         iterations,
         solves,
         solve_time: t0.elapsed().as_secs_f64(),
@@ -258,6 +261,10 @@ pub fn check(scene: &Scene, model: &Model, plan: &ContactPlan, settings: &Settin
         knots: best_feasible
             .as_ref()
             .map(|a| knots_out(scene, a))
+            .unwrap_or_default(),
+        phases: best_feasible
+            .as_ref()
+            .map(|a| a.state.phase.clone())
             .unwrap_or_default(),
         iterations,
         solves,
@@ -390,6 +397,11 @@ fn cause_of(
             "collision",
             format!("{x} collides with {y} ({amount:.3} m too close)"),
             Some((x.clone(), y.clone())),
+        ),
+        What::Dynamics(_) | What::Friction | What::VelocityLimit => (
+            "numerical",
+            "a TO row in the kinematic check".to_string(),
+            None,
         ),
         What::Start => (
             "start",

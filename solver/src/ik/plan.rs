@@ -73,8 +73,13 @@ fn switch_value(a: ContactValue, b: ContactValue) -> ContactValue {
     }
 }
 
-/// Builds the layout of `modes` (the plan prefix to solve).
+/// Builds the layout of `modes` (the plan prefix to solve): one interior knot per mode.
 pub fn layout(modes: &[Mode]) -> Layout {
+    layout_with(modes, &vec![1; modes.len()])
+}
+
+/// Builds the layout of `modes` with `interior[k]` interior knots after mode `k`'s switch.
+pub fn layout_with(modes: &[Mode], interior: &[usize]) -> Layout {
     let nc = modes.first().map_or(0, |m| m.values.len());
     let mut knots = Vec::new();
     for (k, m) in modes.iter().enumerate() {
@@ -92,11 +97,13 @@ pub fn layout(modes: &[Mode]) -> Layout {
                 values,
             });
         }
-        knots.push(Knot {
-            mode: k,
-            kind: KnotKind::Interior,
-            values: m.values.clone(),
-        });
+        for _ in 0..interior.get(k).copied().unwrap_or(1) {
+            knots.push(Knot {
+                mode: k,
+                kind: KnotKind::Interior,
+                values: m.values.clone(),
+            });
+        }
     }
     let mut phases: Vec<Phase> = Vec::new();
     let mut knot_phase = vec![vec![None; nc]; knots.len()];

@@ -36,6 +36,12 @@ pub enum What {
     Collision(String, String),
     /// The start state of the scene.
     Start,
+    /// TO: a dynamics row (`integration`, `velocity`, `momentum`, `object`, `at rest`).
+    Dynamics(&'static str),
+    /// TO: a contact force outside its friction cone or pulling.
+    Friction,
+    /// TO: a joint velocity over its limit.
+    VelocityLimit,
 }
 
 /// Where a row comes from.
@@ -1267,62 +1273,16 @@ mod tests {
         let model = robots::g1::model();
         let layout = super::super::plan::layout(&plan.modes);
         let p = Problem::new(&task.scene, &model, layout, Weights::default());
-        let mut state = super::super::guess::warm_start(&p, &plan);
-        // Move off the symmetric warm start so that no gradient vanishes by accident.
-        let mut seed = 7u64;
-        let bump: Vec<f64> = (0..p.vars.n)
-            .map(|_| {
-                seed = seed
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.05
-            })
-            .collect();
-        state = p.step(&state, &bump, 1.0);
-        let (rows, costs) = p.linearize(&state);
-        let keep = |r: &Row| !matches!(r.label.what, What::Collision(..));
-        let base: Vec<&Row> = rows.iter().filter(|r| keep(r)).collect();
-        let h = 1e-6;
-        let mut worst = (0.0f64, String::new());
+        let state = super::super::guess::warm_start(&p, &plan);
+        let state = crate::sqp::check::bump(&p, &state, 7, 0.05);
         // Every variable of a few knots and every phase variable.
         let vars: Vec<usize> = (0..p.vars.stride)
             .chain(6 * p.vars.stride..7 * p.vars.stride)
             .chain(p.vars.phase_offset[0]..p.vars.n)
             .collect();
-        let along = |jac: &[(usize, f64)], i: usize| {
-            jac.iter()
-                .filter(|(j, _)| *j == i)
-                .map(|(_, x)| x)
-                .sum::<f64>()
-        };
-        for &i in &vars {
-            let mut e = vec![0.0; p.vars.n];
-            e[i] = h;
-            let (rp, cp) = p.linearize(&p.step(&state, &e, 1.0));
-            let (rm, cm) = p.linearize(&p.step(&state, &e, -1.0));
-            let rp: Vec<&Row> = rp.iter().filter(|r| keep(r)).collect();
-            let rm: Vec<&Row> = rm.iter().filter(|r| keep(r)).collect();
-            assert_eq!((rp.len(), rm.len()), (base.len(), base.len()));
-            for (k, r) in base.iter().enumerate() {
-                let fd = (rp[k].value - rm[k].value) / (2.0 * h);
-                let an = along(&r.jac, i);
-                let err = (fd - an).abs();
-                if err > worst.0 {
-                    worst = (
-                        err,
-                        format!("row {k} {:?} var {i}: fd {fd} analytic {an}", r.label),
-                    );
-                }
-            }
-            for (k, c) in costs.iter().enumerate() {
-                let fd = (cp[k].value - cm[k].value) / (2.0 * h);
-                let an = along(&c.jac, i);
-                let err = (fd - an).abs();
-                if err > worst.0 {
-                    worst = (err, format!("cost {k} var {i}: fd {fd} analytic {an}"));
-                }
-            }
-        }
+        let worst = crate::sqp::check::worst_gradient_error(&p, &state, &vars, |r: &Row| {
+            !matches!(r.label.what, What::Collision(..))
+        });
         assert!(
             worst.0 < 1e-5,
             "worst gradient error {:e}: {}",

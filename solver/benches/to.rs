@@ -1,0 +1,110 @@
+//! TO benchmark: wall time per plan and per knot-iteration over the feasible reference plans
+//! (one core). Run with `cargo bench -p solver --bench to`. `TO_BENCH_MODES=n` optimises the
+//! first n modes of each plan only; `TO_BENCH_ITERS=n` caps the SQP iterations.
+
+use std::path::PathBuf;
+
+use scenes::program::{Limits, evaluate};
+use scenes::{SceneLibrary, TaskId};
+
+/// (task, fixture): the kinematically feasible reference plans.
+const PLANS: &[(&str, &str)] = &[
+    (
+        "parkour_pick_place_2/default/place_box_on_table",
+        "parkour_pick_place_2.py",
+    ),
+    (
+        "parkour_pick_place_1/default/box_on_platform",
+        "parkour_pick_place_1.py",
+    ),
+    (
+        "climb_table_box/default/on_table_with_box",
+        "climb_table_box.py",
+    ),
+    (
+        "long_distance_pick_place/default/box_on_far_table",
+        "long_distance_pick_place.py",
+    ),
+    ("box_stacking/default/stack_three", "box_stacking.py"),
+    (
+        "move_through_clutter/default/reach_exit",
+        "move_through_clutter.py",
+    ),
+    (
+        "under_table_pick_place/default/box_from_under_table",
+        "under_table_pick_place.py",
+    ),
+];
+
+fn env_usize(name: &str) -> Option<usize> {
+    std::env::var(name).ok().and_then(|v| v.parse().ok())
+}
+
+fn main() {
+    let lib = match SceneLibrary::builtin() {
+        Ok(l) => l,
+        Err(e) => return eprintln!("scenes: {e}"),
+    };
+    let model = robots::g1::model();
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/plans");
+    let mut settings = solver::to::Settings::default();
+    if let Some(n) = env_usize("TO_BENCH_ITERS") {
+        settings.sqp.max_iter = n;
+    }
+    println!(
+        "{:<52} {:>5} {:>5} {:>6} {:>9} {:>5} {:>9} {:>8} {:>12}",
+        "plan", "modes", "knots", "vars", "converged", "iters", "cost", "time s", "ms/knot-iter"
+    );
+    let mut times = Vec::new();
+    for (id, file) in PLANS {
+        let (Ok(tid), Ok(src)) = (TaskId::parse(id), std::fs::read_to_string(dir.join(file)))
+        else {
+            continue;
+        };
+        let Ok(task) = lib.task(&tid) else { continue };
+        let Ok((mut plan, _)) = evaluate(&task.scene, &src, &Limits::default()) else {
+            continue;
+        };
+        if let Some(n) = env_usize("TO_BENCH_MODES") {
+            plan.modes.truncate(n);
+            plan.sources.truncate(n);
+        }
+        let ik = solver::ik::check(&task.scene, &model, &plan, &solver::ik::Settings::default());
+        let r = match solver::to::optimize(
+            &task.scene,
+            &model,
+            &plan,
+            &task.goal().targets,
+            &ik,
+            &settings,
+        ) {
+            Ok(r) => r,
+            Err(e) => {
+                println!("{id:<52} {:>5} not optimised: {e:?}", plan.modes.len());
+                continue;
+            }
+        };
+        let per = r.solve_time * 1e3 / (r.knots * r.iterations.max(1)) as f64;
+        println!(
+            "{id:<52} {:>5} {:>5} {:>6} {:>9} {:>5} {:>9.4} {:>8.2} {:>12.2}",
+            plan.modes.len(),
+            r.knots,
+            r.variables,
+            r.converged,
+            r.iterations,
+            r.cost,
+            r.solve_time,
+            per
+        );
+        times.push(r.solve_time);
+    }
+    times.sort_by(f64::total_cmp);
+    if let (Some(max), false) = (times.last(), times.is_empty()) {
+        println!(
+            "TO time per plan over {} plans: median {:.2} s, max {:.2} s",
+            times.len(),
+            times[times.len() / 2],
+            max
+        );
+    }
+}

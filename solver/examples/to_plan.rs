@@ -1,0 +1,77 @@
+//! Runs the kinematic check and the TO on one reference plan and prints the verdicts:
+//! `cargo run --release -p solver --example to_plan -- TASK FILE`.
+
+use scenes::program::{Limits, evaluate};
+use scenes::{SceneLibrary, TaskId};
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let (Some(id), Some(file)) = (args.get(1), args.get(2)) else {
+        eprintln!("usage: to_plan TASK FILE");
+        std::process::exit(2);
+    };
+    let fail = |what: String| -> ! {
+        eprintln!("to_plan: {what}");
+        std::process::exit(2);
+    };
+    let lib = SceneLibrary::builtin().unwrap_or_else(|e| fail(format!("scenes: {e}")));
+    let tid = TaskId::parse(id).unwrap_or_else(|e| fail(format!("task {id}: {e}")));
+    let task = lib
+        .task(&tid)
+        .unwrap_or_else(|e| fail(format!("task {id}: {e}")));
+    let src = std::fs::read_to_string(file).unwrap_or_else(|e| fail(format!("{file}: {e}")));
+    let (mut plan, _) = evaluate(&task.scene, &src, &Limits::default())
+        .unwrap_or_else(|e| fail(format!("{file}: {e}")));
+    // MODES=n keeps the first n modes (for tuning on a prefix).
+    if let Some(n) = std::env::var("MODES").ok().and_then(|v| v.parse().ok()) {
+        plan.modes.truncate(n);
+    }
+    let mut settings = solver::to::Settings::default();
+    if let Some(n) = std::env::var("ITERS").ok().and_then(|v| v.parse().ok()) {
+        settings.sqp.max_iter = n;
+    }
+    let model = robots::g1::model();
+    let ik = solver::ik::check(&task.scene, &model, &plan, &solver::ik::Settings::default());
+    eprintln!("ik: feasible {} in {:.2} s", ik.feasible, ik.solve_time);
+    let targets = &task.goal().targets;
+    if let Ok((p, _)) = solver::to::setup(&task.scene, &model, &plan, targets, &ik, &settings) {
+        let counts: Vec<usize> = p.forces.iter().map(|f| f.len()).collect();
+        eprintln!(
+            "force points per knot: {counts:?}; variables {}",
+            solver::sqp::Nlp::n(&p)
+        );
+        if let (Ok((p, st)), true) = (
+            solver::to::setup(&task.scene, &model, &plan, targets, &ik, &settings),
+            std::env::var_os("WORST").is_some(),
+        ) {
+            let (mut rows, _) = solver::sqp::Nlp::values(&p, &st).unwrap_or_default();
+            rows.sort_by(|a, b| b.violation().total_cmp(&a.violation()));
+            for r in rows.iter().take(8) {
+                eprintln!(
+                    "  warm start violates by {:.4}: {:?}",
+                    r.violation(),
+                    r.label
+                );
+            }
+            eprintln!("  durations {:?}", st.t);
+        }
+    }
+    match solver::to::optimize(&task.scene, &model, &plan, targets, &ik, &settings) {
+        Ok(r) => eprintln!(
+            "to: converged {} status {:?} cost {:.4} residual {:.4} jerk {:.4} iterations {} max violation {:.2e} knots {} vars {} in {:.2} s, {} frames\n  {}",
+            r.converged,
+            r.status,
+            r.cost,
+            r.residual,
+            r.jerk,
+            r.iterations,
+            r.max_violation,
+            r.knots,
+            r.variables,
+            r.solve_time,
+            r.trajectory.frames.len(),
+            r.feedback
+        ),
+        Err(e) => eprintln!("to: {e:?}"),
+    }
+}

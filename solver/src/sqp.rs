@@ -1,0 +1,427 @@
+//! The exact-penalty SQP (trust by Levenberg–Marquardt damping) shared by the kinematic check
+//! and the TO, with clarabel solving each QP. Constraint rows enter the QP with L1 slacks, so
+//! every QP is feasible and the merit `cost + ρ·Σ violation` decides steps; ρ grows while
+//! constraints stay violated. Feasible means every row within `tol` at the end.
+
+use std::time::Instant;
+
+use crate::ik::problem::{Row, Square};
+use crate::qp::{Qp, QpStatus};
+
+/// A nonlinear program as the SQP sees it: a state, its linearisation and its update.
+pub trait Nlp {
+    /// The iterate.
+    type State: Clone;
+    /// Number of decision variables (the step's length).
+    fn n(&self) -> usize;
+    /// Constraint rows and cost terms with their gradients at `state`.
+    fn linearize(&self, state: &Self::State) -> (Vec<Row>, Vec<Square>);
+    /// Rows and costs at `state` for the merit alone, gradients left empty, when that is
+    /// cheaper than [`Nlp::linearize`]; `None` makes the line search linearise.
+    fn values(&self, _state: &Self::State) -> Option<(Vec<Row>, Vec<Square>)> {
+        None
+    }
+    /// `state` moved by `scale · delta`.
+    fn step(&self, state: &Self::State, delta: &[f64], scale: f64) -> Self::State;
+    /// Relative weight of a row's violation in the merit.
+    fn row_weight(&self, _row: &Row) -> f64 {
+        1.0
+    }
+    /// Whether a row enters the QP as a hard constraint instead of with an L1 slack. Only rows
+    /// whose linearisation can always be met together (a chain of integration rows, each
+    /// with a free control; force cones, which zero force meets) may be hard: they leave the
+    /// QP smaller and are met exactly after each full step.
+    fn hard(&self, _row: &Row) -> bool {
+        false
+    }
+    /// Hard bounds on the step at `state` (joint limits, duration bounds), as QP rows.
+    fn bounds(&self, state: &Self::State, qp: &mut Qp);
+    /// What variable `i` is, for trace lines.
+    fn describe_var(&self, _i: usize) -> String {
+        String::new()
+    }
+    /// Name in trace lines.
+    fn name(&self) -> &'static str;
+}
+
+/// Solver settings.
+#[derive(Clone, Debug)]
+pub struct Settings {
+    /// Outer iterations (QP solves) allowed.
+    pub max_iter: usize,
+    /// Largest constraint violation accepted as feasible (m, or unitless for directions).
+    pub tol: f64,
+    /// First penalty weight.
+    pub rho: f64,
+    /// Largest penalty weight.
+    pub rho_max: f64,
+    /// First Levenberg–Marquardt damping.
+    pub damping: f64,
+    /// Clarabel iterations per QP.
+    pub qp_iter: u32,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            max_iter: 120,
+            tol: 2e-3,
+            rho: 500.0,
+            rho_max: 5e4,
+            damping: 1e-2,
+            qp_iter: 60,
+        }
+    }
+}
+
+/// How a solve ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    /// Every constraint within tolerance.
+    Feasible,
+    /// The violation stopped decreasing above tolerance at the largest penalty.
+    Infeasible,
+    /// The iteration limit came first.
+    IterationLimit,
+    /// A QP failed to solve.
+    NumericalError,
+}
+
+/// Figures of a solve.
+#[derive(Clone, Debug, Default)]
+pub struct Info {
+    /// QP solves.
+    pub iterations: usize,
+    /// Largest violation at the end.
+    pub max_violation: f64,
+    /// Wall time, s.
+    pub solve_time: f64,
+}
+
+/// A solve's end: status, figures, the final state and its rows (for feedback).
+pub struct Outcome<S> {
+    /// Status.
+    pub status: Status,
+    /// Figures.
+    pub info: Info,
+    /// Final iterate.
+    pub state: S,
+    /// Constraint rows at the final iterate.
+    pub rows: Vec<Row>,
+}
+
+/// Rejected steps in a row that count as a stall.
+const STALL: usize = 5;
+
+/// Iterations over which the violation, summed and largest, must fall by `PROGRESS`
+/// (relative) or count as stalled.
+const WINDOW: usize = 10;
+
+/// Relative fall of the violation expected over `WINDOW` iterations.
+const PROGRESS: f64 = 0.1;
+
+/// Inequality rows with more slack than this (m) are left out of the QP.
+const INACTIVE: f64 = 0.05;
+
+/// Below this largest violation the costs leave the QP and the merit: the steps become
+/// least-change (damped) steps onto the linearised constraints. Near the end the cost terms
+/// only pull along the constraint manifold, and that pull, not the constraints, is what made
+/// the L1 merit reject full steps (the Maratos effect).
+const RESTORE: f64 = 0.03;
+
+fn cost(costs: &[Square]) -> f64 {
+    costs
+        .iter()
+        .map(|c| 0.5 * c.weight * c.value * c.value)
+        .sum()
+}
+
+fn violation<P: Nlp>(p: &P, rows: &[Row]) -> f64 {
+    rows.iter().map(|r| p.row_weight(r) * r.violation()).sum()
+}
+
+fn max_violation(rows: &[Row]) -> f64 {
+    rows.iter().map(Row::violation).fold(0.0, f64::max)
+}
+
+/// The value of the QP's model of the merit at step `d`.
+fn model_merit<P: Nlp>(p: &P, rows: &[Row], costs: &[Square], rho: f64, d: &[f64]) -> f64 {
+    let lin = |v: f64, jac: &[(usize, f64)]| v + jac.iter().map(|&(i, x)| x * d[i]).sum::<f64>();
+    let c: f64 = costs
+        .iter()
+        .map(|s| 0.5 * s.weight * lin(s.value, &s.jac).powi(2))
+        .sum();
+    let v: f64 = rows
+        .iter()
+        .map(|r| {
+            let l = lin(r.value, &r.jac);
+            p.row_weight(r) * if r.eq { l.abs() } else { (-l).max(0.0) }
+        })
+        .sum();
+    c + rho * v
+}
+
+fn build_qp<P: Nlp>(
+    p: &P,
+    state: &P::State,
+    rows: &[Row],
+    costs: &[Square],
+    rho: f64,
+    damping: f64,
+) -> Qp {
+    let n = p.n();
+    let mut qp = Qp::new(n);
+    for s in costs {
+        qp.add_square(&s.jac, s.value, s.weight);
+    }
+    for i in 0..n {
+        qp.add_p(i, i, damping);
+    }
+    for r in rows {
+        // An inequality satisfied by a wide margin cannot bind within a damped step.
+        if p.hard(r) {
+            if r.eq {
+                qp.add_eq(r.jac.clone(), -r.value);
+            } else {
+                // v + a·d ≥ 0.
+                qp.add_le(r.jac.iter().map(|&(i, x)| (i, -x)).collect(), r.value);
+            }
+            continue;
+        }
+        if !r.eq && r.value > INACTIVE {
+            continue;
+        }
+        let t = qp.add_var();
+        qp.add_c(t, rho * p.row_weight(r));
+        let mut a = r.jac.clone();
+        if r.eq {
+            // |v + a·d| ≤ t.
+            a.push((t, -1.0));
+            qp.add_le(a, -r.value);
+            let mut b: Vec<(usize, f64)> = r.jac.iter().map(|&(i, x)| (i, -x)).collect();
+            b.push((t, -1.0));
+            qp.add_le(b, r.value);
+        } else {
+            // v + a·d + t ≥ 0, t ≥ 0.
+            let mut b: Vec<(usize, f64)> = a.iter().map(|&(i, x)| (i, -x)).collect();
+            b.push((t, -1.0));
+            qp.add_le(b, r.value);
+            qp.add_le(vec![(t, -1.0)], 0.0);
+        }
+    }
+    p.bounds(state, &mut qp);
+    qp
+}
+
+/// Solves `p` from `state`.
+pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome<P::State> {
+    let t0 = Instant::now();
+    let mut rho = settings.rho;
+    let mut damping = settings.damping;
+    let (mut rows, mut costs) = p.linearize(&state);
+    let mut iterations = 0;
+    let mut rejected = 0;
+    // The violation `WINDOW` iterations ago (reset with ρ): accepted steps that only creep
+    // (damping climbing to keep them acceptable) are a stall too.
+    let mut window = (0, violation(p, &rows), max_violation(&rows));
+    // MOTIONDISCO_IK_TRACE=1 prints one line per iteration on stderr (for tuning).
+    let trace = crate::ik::tracing();
+    let mut status = Status::IterationLimit;
+    while iterations < settings.max_iter {
+        iterations += 1;
+        let restoring = max_violation(&rows) < RESTORE;
+        let merit_of = |rows: &[Row], costs: &[Square]| {
+            let c = if restoring { 0.0 } else { cost(costs) };
+            c + rho * violation(p, rows)
+        };
+        let merit = merit_of(&rows, &costs);
+        let model_costs: &[Square] = if restoring { &[] } else { &costs };
+        let tq = Instant::now();
+        let qp = build_qp(p, &state, &rows, model_costs, rho, damping);
+        let (qs, sol) = qp.solve(settings.qp_iter);
+        if trace {
+            eprintln!(
+                "{} iter {iterations}: rows {} vars {} qp {:.1} ms rho {rho} damping {damping:.1e} violation sum {:.4} max {:.4}{}",
+                p.name(),
+                rows.len(),
+                qp.n(),
+                tq.elapsed().as_secs_f64() * 1e3,
+                violation(p, &rows),
+                max_violation(&rows),
+                if restoring { " restoring" } else { "" }
+            );
+        }
+        if qs != QpStatus::Solved {
+            if damping < 1e6 {
+                damping *= 10.0;
+                continue;
+            }
+            status = Status::NumericalError;
+            break;
+        }
+        let d = &sol[..p.n()];
+        let predicted = merit - model_merit(p, &rows, model_costs, rho, d);
+        if trace {
+            eprintln!("  merit {merit:.5}, predicted decrease {predicted:.5}");
+        }
+        let step_norm = d.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+        if trace {
+            let (arg, _) = d.iter().enumerate().fold((0, 0.0f64), |(ai, am), (i, x)| {
+                if x.abs() > am { (i, x.abs()) } else { (ai, am) }
+            });
+            eprintln!(
+                "  largest step component: variable {arg} ({})",
+                p.describe_var(arg)
+            );
+        }
+        // Backtrack along the QP step before damping harder: a linearisation costs a few
+        // milliseconds, a QP tens.
+        let mut accepted = false;
+        if predicted > 0.0 {
+            for alpha in [1.0, 0.5, 0.25] {
+                let trial = p.step(&state, d, alpha);
+                let cheap = p.values(&trial);
+                let values_only = cheap.is_some();
+                let (trial_rows, trial_costs) = cheap.unwrap_or_else(|| p.linearize(&trial));
+                let trial_merit = merit_of(&trial_rows, &trial_costs);
+                if trace {
+                    eprintln!(
+                        "  alpha {alpha}: merit {merit:.5} -> {trial_merit:.5}, predicted {predicted:.5}, step {step_norm:.2e}"
+                    );
+                }
+                // The model is convex along the step, so α·predicted bounds its decrease.
+                if merit - trial_merit >= 0.1 * alpha * predicted {
+                    (rows, costs) = if values_only {
+                        p.linearize(&trial)
+                    } else {
+                        (trial_rows, trial_costs)
+                    };
+                    state = trial;
+                    accepted = true;
+                    break;
+                }
+            }
+        }
+        if accepted {
+            rejected = 0;
+            damping = (damping / 3.0).max(1e-6);
+            // A feasibility check: stop at the first feasible iterate.
+            if max_violation(&rows) <= settings.tol {
+                status = Status::Feasible;
+                break;
+            }
+        } else {
+            rejected += 1;
+            damping *= 4.0;
+        }
+        // Stalled: a negligible step, or five rejections in a row (the model no longer
+        // predicts the merit, so more damping only shrinks the step).
+        let small = step_norm < 1e-5 || predicted.abs() < 1e-7 * (1.0 + merit);
+        let mut creeping = false;
+        if iterations - window.0 >= WINDOW {
+            let (sum, max) = (violation(p, &rows), max_violation(&rows));
+            creeping = sum > (1.0 - PROGRESS) * window.1 || max > (1.0 - PROGRESS) * window.2;
+            window = (iterations, sum, max);
+        }
+        if small || creeping || rejected >= STALL || damping > 1e5 {
+            window = (iterations, violation(p, &rows), max_violation(&rows));
+            rejected = 0;
+            if max_violation(&rows) <= settings.tol {
+                status = Status::Feasible;
+                break;
+            }
+            if rho >= settings.rho_max {
+                status = Status::Infeasible;
+                break;
+            }
+            rho = (rho * 10.0).min(settings.rho_max);
+            damping = settings.damping;
+        }
+    }
+    if status == Status::IterationLimit && max_violation(&rows) <= settings.tol {
+        status = Status::Feasible;
+    }
+    let info = Info {
+        iterations,
+        max_violation: max_violation(&rows),
+        solve_time: t0.elapsed().as_secs_f64(),
+    };
+    Outcome {
+        status,
+        info,
+        state,
+        rows,
+    }
+}
+
+/// Test support: gradients against central differences of the state update.
+#[cfg(test)]
+pub(crate) mod check {
+    use super::Nlp;
+    use crate::ik::problem::Row;
+
+    /// A bump of every variable by a seeded uniform draw in ±`size`/2, to move a test off a
+    /// symmetric warm start where gradients vanish by accident.
+    pub fn bump<P: Nlp>(p: &P, state: &P::State, seed: u64, size: f64) -> P::State {
+        let mut s = seed;
+        let d: Vec<f64> = (0..p.n())
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * size
+            })
+            .collect();
+        p.step(state, &d, 1.0)
+    }
+
+    /// The worst error, relative to `1 + |fd|`, of every kept row's and every cost's gradient
+    /// along each of `vars`, with the row it is on.
+    pub fn worst_gradient_error<P: Nlp>(
+        p: &P,
+        state: &P::State,
+        vars: &[usize],
+        keep: impl Fn(&Row) -> bool,
+    ) -> (f64, String) {
+        let (rows, costs) = p.linearize(state);
+        let values = |s: &P::State| p.values(s).unwrap_or_else(|| p.linearize(s));
+        let base: Vec<&Row> = rows.iter().filter(|r| keep(r)).collect();
+        let along = |jac: &[(usize, f64)], i: usize| {
+            jac.iter()
+                .filter(|(j, _)| *j == i)
+                .map(|(_, x)| x)
+                .sum::<f64>()
+        };
+        let h = 1e-6;
+        let mut worst = (0.0f64, String::new());
+        for &i in vars {
+            let mut e = vec![0.0; p.n()];
+            e[i] = h;
+            let (rp, cp) = values(&p.step(state, &e, 1.0));
+            let (rm, cm) = values(&p.step(state, &e, -1.0));
+            let rp: Vec<&Row> = rp.iter().filter(|r| keep(r)).collect();
+            let rm: Vec<&Row> = rm.iter().filter(|r| keep(r)).collect();
+            assert_eq!((rp.len(), rm.len()), (base.len(), base.len()));
+            for (k, r) in base.iter().enumerate() {
+                let fd = (rp[k].value - rm[k].value) / (2.0 * h);
+                let an = along(&r.jac, i);
+                let err = (fd - an).abs() / (1.0 + fd.abs());
+                if err > worst.0 {
+                    worst = (
+                        err,
+                        format!("row {k} {:?} var {i}: fd {fd} analytic {an}", r.label),
+                    );
+                }
+            }
+            for (k, c) in costs.iter().enumerate() {
+                let fd = (cp[k].value - cm[k].value) / (2.0 * h);
+                let an = along(&c.jac, i);
+                let err = (fd - an).abs() / (1.0 + fd.abs());
+                if err > worst.0 {
+                    worst = (err, format!("cost {k} var {i}: fd {fd} analytic {an}"));
+                }
+            }
+        }
+        worst
+    }
+}

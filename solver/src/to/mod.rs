@@ -1,0 +1,316 @@
+//! The kinodynamic trajectory optimisation (DESIGN.md section 6; paper eq. 2-3): direct
+//! multiple shooting over the whole plan, warm-started from the kinematic check, returning
+//! the cost of paper eq. 3 and the motion resampled at 50 Hz.
+
+pub mod guess;
+pub mod problem;
+pub mod trajectory;
+
+use std::time::Instant;
+
+use robots::Model;
+use scenes::scene::Target;
+use scenes::{ContactPlan, Scene};
+
+pub use problem::Problem;
+pub use trajectory::{FPS, Frame, Trajectory};
+
+use crate::ik;
+use crate::ik::problem::{Row, Weights};
+use crate::sqp::{self, Status};
+
+/// TO settings.
+#[derive(Clone, Debug)]
+pub struct Settings {
+    /// Knots per mode (N of DESIGN.md section 6).
+    pub knots_per_mode: usize,
+    /// Shortest mode, s.
+    pub t_min: f64,
+    /// Longest mode, s.
+    pub t_max: f64,
+    /// Friction coefficient of every contact.
+    pub mu: f64,
+    /// Weight of the squared joint jerk (w_j of paper eq. 3), per rad²/s⁵ · s.
+    pub w_jerk: f64,
+    /// Weight of the squared forces (robot weights), which picks one force distribution.
+    pub w_force: f64,
+    /// Pull of each duration toward its guess, per s².
+    pub w_duration: f64,
+    /// Weight of the continuous goal at the last knot, per m².
+    pub w_goal: f64,
+    /// The SQP.
+    pub sqp: sqp::Settings,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            knots_per_mode: 4,
+            t_min: 0.2,
+            t_max: 3.0,
+            mu: 0.6,
+            w_jerk: 1e-4,
+            w_force: 1e-3,
+            w_duration: 1e-2,
+            w_goal: 10.0,
+            sqp: sqp::Settings {
+                max_iter: 150,
+                // Dynamics rows are bilinear (durations times accelerations, forces times
+                // lever arms): a weaker first penalty and a stiffer first damping keep the
+                // first steps inside where the linearisation holds (with the check's 500 and
+                // 0.01, lifting the box stalled at its first step).
+                rho: 50.0,
+                damping: 1.0,
+                ..sqp::Settings::default()
+            },
+        }
+    }
+}
+
+/// The verdict of the TO.
+#[derive(Clone, Debug)]
+pub struct Report {
+    /// Every row within tolerance within the iteration limit.
+    pub converged: bool,
+    /// How the SQP ended.
+    pub status: Status,
+    /// Paper eq. 3: `residual + jerk`.
+    pub cost: f64,
+    /// L1 norm of every constraint's violation over the knots.
+    pub residual: f64,
+    /// `w_j Σ ‖jerk‖² dt`.
+    pub jerk: f64,
+    /// SQP iterations (QP solves).
+    pub iterations: usize,
+    /// Largest violation at the end.
+    pub max_violation: f64,
+    /// The worst violated row, when not converged.
+    pub worst: Option<String>,
+    /// Stage durations, s.
+    pub durations: Vec<f64>,
+    /// Knots of the transcription.
+    pub knots: usize,
+    /// Decision variables.
+    pub variables: usize,
+    /// Wall time, s.
+    pub solve_time: f64,
+    /// Feedback sentence for the search.
+    pub feedback: String,
+    /// The motion at [`FPS`].
+    pub trajectory: Trajectory,
+    /// The solution at the knots.
+    pub solution: Vec<KnotSolution>,
+}
+
+/// One contact force of the solution, in world terms (for the dataset and for checks that
+/// re-evaluate the physics without the solver's residuals).
+#[derive(Clone, Debug, PartialEq)]
+pub struct AppliedForce {
+    /// The channel making the contact.
+    pub channel: usize,
+    /// Where it acts, world.
+    pub point: [f64; 3],
+    /// The force, world, N.
+    pub force: [f64; 3],
+    /// Outward normal of the face pushing (the force's cone axis), world.
+    pub normal: [f64; 3],
+    /// The movable object it acts on (scene object index), `None` for the robot.
+    pub on_object: Option<usize>,
+    /// The movable object pushed back (the face's holder), if any.
+    pub reaction_on: Option<usize>,
+}
+
+/// The solution at one knot.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KnotSolution {
+    /// Time, s.
+    pub t: f64,
+    /// Length of the interval starting here (0 at the last knot), s.
+    pub dt: f64,
+    /// Mode index.
+    pub mode: usize,
+    /// Robot configuration.
+    pub q: Vec<f64>,
+    /// Robot velocity.
+    pub v: Vec<f64>,
+    /// Contact forces acting over the interval starting here.
+    pub forces: Vec<AppliedForce>,
+    /// Pose (x, y, z, yaw) of each movable object.
+    pub objects: Vec<[f64; 4]>,
+    /// Twist (vx, vy, vz, ωz) of each movable object.
+    pub twists: Vec<[f64; 4]>,
+}
+
+/// Why the TO cannot start.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum ToError {
+    /// The kinematic check did not find the plan feasible.
+    NotFeasible,
+    /// The plan has no modes.
+    Empty,
+    /// The check's solution does not fit the TO's layout (a bug).
+    Layout,
+}
+
+/// The TO's problem and warm start for `plan` (the check's `ik` must be feasible).
+pub fn setup<'a>(
+    scene: &'a Scene,
+    model: &'a Model,
+    plan: &ContactPlan,
+    targets: &[Target],
+    ik: &ik::Report,
+    settings: &Settings,
+) -> Result<(Problem<'a>, problem::State), ToError> {
+    if !ik.feasible {
+        return Err(ToError::NotFeasible);
+    }
+    let modes = plan.modes.len();
+    if modes == 0 {
+        return Err(ToError::Empty);
+    }
+    let n = settings.knots_per_mode.max(1);
+    let mut interior: Vec<usize> = (0..modes).map(|k| if k == 0 { n } else { n - 1 }).collect();
+    // The last mode ends in one knot more: the end of its last interval.
+    interior[modes - 1] += 1;
+    let layout = ik::plan::layout_with(&plan.modes, &interior);
+    // The check's smoothing cost stands in for dynamics it does not have; here the dynamics
+    // and the jerk cost do its work.
+    let weights = Weights {
+        smooth: 0.0,
+        ..Weights::default()
+    };
+    let kin = ik::problem::Problem::new(scene, model, layout, weights);
+    let mut p = Problem::new(kin, modes, targets.to_vec(), settings.clone());
+    let st = guess::warm_start(&p, ik).ok_or(ToError::Layout)?;
+    p.t_guess = st.t.clone();
+    Ok((p, st))
+}
+
+fn describe(p: &Problem, r: &Row) -> String {
+    let mode = p.kin.layout.knots[r.label.knot].mode;
+    let what = match &r.label.what {
+        ik::What::Dynamics(part) => format!("the {part} dynamics"),
+        ik::What::Friction => "a friction cone".to_string(),
+        ik::What::VelocityLimit => "a joint velocity limit".to_string(),
+        ik::What::Collision(a, b) => format!("clearance between {a} and {b}"),
+        other => format!("{other:?}").to_lowercase(),
+    };
+    let channel = r
+        .label
+        .channel
+        .map(|c| format!(" of {}", p.kin.scene.channels[c].name))
+        .unwrap_or_default();
+    format!(
+        "{what}{channel} in mode {mode}, violated by {:.4}",
+        r.violation()
+    )
+}
+
+/// Optimises `plan` (kinematically feasible per `ik`) toward `targets`.
+pub fn optimize(
+    scene: &Scene,
+    model: &Model,
+    plan: &ContactPlan,
+    targets: &[Target],
+    ik: &ik::Report,
+    settings: &Settings,
+) -> Result<Report, ToError> {
+    let t0 = Instant::now();
+    let (p, st) = setup(scene, model, plan, targets, ik, settings)?;
+    let out = sqp::solve(&p, st, &settings.sqp);
+    let (rows, _) = sqp::Nlp::values(&p, &out.state).unwrap_or_default();
+    let residual = p.residual(&rows);
+    let jerk = p.jerk(&out.state);
+    let converged = out.status == Status::Feasible;
+    let worst = rows
+        .iter()
+        .filter(|r| r.violation() > settings.sqp.tol)
+        .max_by(|a, b| a.violation().total_cmp(&b.violation()))
+        .map(|r| describe(&p, r));
+    let total: f64 = out.state.t.iter().sum();
+    let feedback = if converged {
+        format!(
+            "The trajectory optimisation converged: {total:.1} s of motion, cost {:.3} (residual {residual:.4}, jerk {jerk:.3}).",
+            residual + jerk
+        )
+    } else {
+        format!(
+            "The trajectory optimisation did not converge ({:?} after {} iterations): {}.",
+            out.status,
+            out.info.iterations,
+            worst.clone().unwrap_or_else(|| "no row identified".into())
+        )
+    };
+    let trajectory = trajectory::resample(&p, &out.state, FPS);
+    let solution = knot_solutions(&p, &out.state);
+    Ok(Report {
+        converged,
+        status: out.status,
+        cost: residual + jerk,
+        residual,
+        jerk,
+        iterations: out.info.iterations,
+        max_violation: out.info.max_violation,
+        worst,
+        durations: out.state.t.clone(),
+        knots: p.knots(),
+        variables: sqp::Nlp::n(&p),
+        solve_time: t0.elapsed().as_secs_f64(),
+        feedback,
+        trajectory,
+        solution,
+    })
+}
+
+fn knot_solutions(p: &Problem, st: &problem::State) -> Vec<KnotSolution> {
+    let model = p.kin.model;
+    let mut data = robots::Data::new(model);
+    let times = p.times(st);
+    (0..p.knots())
+        .map(|k| {
+            robots::forward_kinematics(model, &mut data, &st.kin.q[k]);
+            let forces = p.forces[k]
+                .iter()
+                .enumerate()
+                .map(|(i, fp)| {
+                    let point = match fp.anchor {
+                        problem::Anchor::Corner { contact, corner } => {
+                            let c = &model.contacts[contact];
+                            c.corners(&data.body_pose[c.body])[corner]
+                        }
+                        problem::Anchor::Origin { contact } => {
+                            let c = &model.contacts[contact];
+                            c.world_pose(&data.body_pose[c.body]).trans
+                        }
+                        problem::Anchor::OnObject { slot, local } => {
+                            let pose = ik::problem::object_pose(&st.kin.obj[k][slot]);
+                            pose.trans + pose.rot * local
+                        }
+                    };
+                    let axes = p.face_axes(&st.kin, k, &fp.face);
+                    let [a, b, c] = st.f[k][i];
+                    let f = axes * robots::spatial::Vec3::new(a, b, c) * p.weight();
+                    let n = axes.column(2);
+                    AppliedForce {
+                        channel: fp.channel,
+                        point: [point.x, point.y, point.z],
+                        force: [f.x, f.y, f.z],
+                        normal: [n[0], n[1], n[2]],
+                        on_object: fp.on.map(|s| p.kin.movables[s]),
+                        reaction_on: fp.face.slot.map(|s| p.kin.movables[s]),
+                    }
+                })
+                .collect();
+            KnotSolution {
+                t: times[k],
+                dt: if k + 1 < p.knots() { p.dt(st, k) } else { 0.0 },
+                mode: p.kin.layout.knots[k].mode,
+                q: st.kin.q[k].clone(),
+                v: st.v[k].clone(),
+                forces,
+                objects: st.kin.obj[k].clone(),
+                twists: st.w[k].clone(),
+            }
+        })
+        .collect()
+}

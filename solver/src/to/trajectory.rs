@@ -1,0 +1,197 @@
+//! The optimised motion resampled at a fixed rate (DESIGN.md section 9): what the dataset
+//! writes, frame by frame.
+//!
+//! Between knots the motion follows the TO's own discretisation: `q(τ) = q_k ⊕ (v_k τ +
+//! ½ a_k τ²)`, `v(τ) = v_k + a_k τ`, forces held from knot `k`, object twists linear.
+
+use robots::spatial::{Se3, Vec3};
+use scenes::scene::ChannelKind;
+
+use super::problem::{Anchor, Problem, State};
+
+/// The dataset's frame rate, Hz.
+pub const FPS: f64 = 50.0;
+
+/// One frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    /// Time, s.
+    pub t: f64,
+    /// Root (pelvis) position, world.
+    pub root_pos: [f64; 3],
+    /// Root orientation, quaternion wxyz.
+    pub root_quat_wxyz: [f64; 4],
+    /// Joint positions in [`Trajectory::joint_names`] order, rad.
+    pub joint_pos: Vec<f64>,
+    /// Joint velocities, same order, rad/s.
+    pub joint_vel: Vec<f64>,
+    /// Root linear velocity, world axes, m/s.
+    pub root_lin_vel: [f64; 3],
+    /// Root angular velocity, world axes, rad/s.
+    pub root_ang_vel: [f64; 3],
+    /// Position of every body, world, in [`Trajectory::body_names`] order.
+    pub body_pos: Vec<[f64; 3]>,
+    /// Orientation of every body, wxyz.
+    pub body_quat_wxyz: Vec<[f64; 4]>,
+    /// In contact: left foot, right foot, left palm, right palm.
+    pub contact: [bool; 4],
+    /// Total contact force on the robot per contact (same order), world, N.
+    pub contact_force: [[f64; 3]; 4],
+    /// Centre of every movable object, world, in [`Trajectory::object_names`] order.
+    pub object_pos: Vec<[f64; 3]>,
+    /// Orientation of every movable object, wxyz.
+    pub object_quat_wxyz: Vec<[f64; 4]>,
+    /// Index of the plan mode the frame lies in.
+    pub mode: usize,
+}
+
+/// A resampled trajectory.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trajectory {
+    /// Frames per second.
+    pub fps: f64,
+    /// Joint names, in the order of every frame's joint arrays (Unitree SDK order for the G1).
+    pub joint_names: Vec<String>,
+    /// Body names, in the order of every frame's body arrays.
+    pub body_names: Vec<String>,
+    /// Movable object names.
+    pub object_names: Vec<String>,
+    /// Stage durations, s.
+    pub durations: Vec<f64>,
+    /// The frames, from t = 0 every 1/fps s to the end.
+    pub frames: Vec<Frame>,
+}
+
+fn quat(p: &Se3) -> [f64; 4] {
+    let q = p.quaternion();
+    let c = q.quaternion();
+    [c.w, c.i, c.j, c.k]
+}
+
+fn yaw_quat(psi: f64) -> [f64; 4] {
+    let (s, c) = (psi / 2.0).sin_cos();
+    [c, 0.0, 0.0, s]
+}
+
+/// Which of the four robot contacts a channel is (left foot, right foot, left palm, right
+/// palm), by channel name.
+fn slot_of_channel(name: &str) -> Option<usize> {
+    scenes::scene::ROBOT_CHANNELS
+        .iter()
+        .position(|c| *c == name)
+}
+
+/// Resamples the TO solution `st` of `p` at `fps`.
+pub fn resample(p: &Problem, st: &State, fps: f64) -> Trajectory {
+    let model = p.kin.model;
+    let scene = p.kin.scene;
+    // SDK order when the model has those joints (the G1), else the model's own order.
+    let sdk: Option<Vec<usize>> = robots::g1::SDK_JOINT_ORDER
+        .iter()
+        .map(|n| model.joint_id(n))
+        .collect();
+    let order: Vec<usize> = match sdk {
+        Some(o) if o.len() == model.njoints() => o,
+        _ => (0..model.njoints()).collect(),
+    };
+    let times = p.times(st);
+    let nk = p.knots();
+    let end = times[nk - 1];
+    let frames_n = (end * fps + 1e-9).floor() as usize + 1;
+    let mut data = robots::Data::new(model);
+    let mut frames = Vec::with_capacity(frames_n);
+    let mut q = vec![0.0; model.nq];
+    let mut tan = vec![0.0; model.nv];
+    let mut k = 0;
+    for i in 0..frames_n {
+        let t = (i as f64 / fps).min(end);
+        while k + 2 < nk && times[k + 1] <= t {
+            k += 1;
+        }
+        let tau = (t - times[k]).max(0.0);
+        let dt = p.dt(st, k).max(1e-9);
+        let (v0, a0) = (&st.v[k], &st.a[k]);
+        for j in 0..model.nv {
+            tan[j] = v0[j] * tau + 0.5 * a0[j] * tau * tau;
+        }
+        robots::config::integrate(model, &st.kin.q[k], &tan, &mut q);
+        let v: Vec<f64> = (0..model.nv).map(|j| v0[j] + a0[j] * tau).collect();
+        robots::forward_kinematics(model, &mut data, &q);
+        let base = data.body_pose[robots::model::BASE_BODY];
+        let lin = base.rot * Vec3::new(v[0], v[1], v[2]);
+        let ang = base.rot * Vec3::new(v[3], v[4], v[5]);
+        let mode = p.kin.layout.knots[k].mode;
+        let mut contact = [false; 4];
+        let mut contact_force = [[0.0; 3]; 4];
+        for (c, ch) in scene.channels.iter().enumerate() {
+            if matches!(ch.kind, ChannelKind::Object(_)) {
+                continue;
+            }
+            if let Some(sl) = slot_of_channel(&ch.name) {
+                contact[sl] = p.forces[k].iter().any(|f| f.channel == c && f.on.is_none());
+            }
+        }
+        for (fi, fp) in p.forces[k].iter().enumerate() {
+            if fp.on.is_some() || matches!(fp.anchor, Anchor::OnObject { .. }) {
+                continue;
+            }
+            let Some(sl) = slot_of_channel(&scene.channels[fp.channel].name) else {
+                continue;
+            };
+            let f = p.face_axes(&st.kin, k, &fp.face)
+                * Vec3::new(st.f[k][fi][0], st.f[k][fi][1], st.f[k][fi][2])
+                * p.weight();
+            for d in 0..3 {
+                contact_force[sl][d] += f[d];
+            }
+        }
+        // Objects integrate their twist, linear over the interval (the trapezoid rule of the
+        // TO is this integral at τ = dt).
+        let tau = tau.min(dt);
+        let (object_pos, object_quat_wxyz) = (0..p.kin.movables.len())
+            .map(|o| {
+                let (a, w0, w1) = (st.kin.obj[k][o], st.w[k][o], st.w[k + 1][o]);
+                let x: [f64; 4] = std::array::from_fn(|d| {
+                    a[d] + w0[d] * tau + (w1[d] - w0[d]) * tau * tau / (2.0 * dt)
+                });
+                ([x[0], x[1], x[2]], yaw_quat(x[3]))
+            })
+            .unzip();
+        frames.push(Frame {
+            t,
+            root_pos: [q[0], q[1], q[2]],
+            root_quat_wxyz: [q[3], q[4], q[5], q[6]],
+            joint_pos: order.iter().map(|&j| q[model.idx_q(j)]).collect(),
+            joint_vel: order.iter().map(|&j| v[model.idx_v(j)]).collect(),
+            root_lin_vel: [lin.x, lin.y, lin.z],
+            root_ang_vel: [ang.x, ang.y, ang.z],
+            body_pos: data
+                .body_pose
+                .iter()
+                .map(|b| [b.trans.x, b.trans.y, b.trans.z])
+                .collect(),
+            body_quat_wxyz: data.body_pose.iter().map(quat).collect(),
+            contact,
+            contact_force,
+            object_pos,
+            object_quat_wxyz,
+            mode,
+        });
+    }
+    Trajectory {
+        fps,
+        joint_names: order
+            .iter()
+            .map(|&j| model.joint_names[j].clone())
+            .collect(),
+        body_names: model.body_name.clone(),
+        object_names: p
+            .kin
+            .movables
+            .iter()
+            .map(|&o| scene.objects[o].name.clone())
+            .collect(),
+        durations: st.t.clone(),
+        frames,
+    }
+}

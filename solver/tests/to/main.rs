@@ -1,0 +1,295 @@
+//! The trajectory optimisation, re-evaluated without the solver's residuals: momentum change
+//! against the reported contact forces and gravity, forces inside their cones, contacts that
+//! stay put through their phases, joint limits, the 50 Hz frames.
+
+use std::path::PathBuf;
+
+use robots::spatial::{Se3, Vec3};
+use scenes::program::{Limits, evaluate};
+use scenes::{ContactPlan, SceneLibrary, Task, TaskId};
+use solver::to::{Report, Settings};
+
+fn task(id: &str) -> Task {
+    SceneLibrary::builtin()
+        .expect("builtin scenes")
+        .task(&TaskId::parse(id).expect("id"))
+        .expect("task")
+}
+
+fn plan(t: &Task, file: &str, modes: usize) -> ContactPlan {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../tests/fixtures/plans")
+        .join(file);
+    let src = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let (mut plan, _) = evaluate(&t.scene, &src, &Limits::default()).expect("the plan runs");
+    plan.modes.truncate(modes);
+    plan.sources.truncate(modes);
+    plan
+}
+
+fn optimize(t: &Task, plan: &ContactPlan, model: &robots::Model) -> Report {
+    let ik = solver::ik::check(&t.scene, model, plan, &solver::ik::Settings::default());
+    assert!(ik.feasible, "{}", ik.feedback);
+    let r = solver::to::optimize(
+        &t.scene,
+        model,
+        plan,
+        &t.goal().targets,
+        &ik,
+        &Settings::default(),
+    )
+    .expect("the TO starts");
+    eprintln!(
+        "{}: converged {} cost {:.4} (residual {:.4}, jerk {:.4}) iterations {} knots {} variables {} in {:.2} s",
+        t.id,
+        r.converged,
+        r.cost,
+        r.residual,
+        r.jerk,
+        r.iterations,
+        r.knots,
+        r.variables,
+        r.solve_time
+    );
+    r
+}
+
+fn v3(a: [f64; 3]) -> Vec3 {
+    Vec3::new(a[0], a[1], a[2])
+}
+
+/// The configuration of a frame, rebuilt from its SDK-ordered joint array.
+fn frame_q(model: &robots::Model, r: &Report, f: &solver::to::Frame) -> Vec<f64> {
+    let mut q = robots::config::neutral(model);
+    q[..3].copy_from_slice(&f.root_pos);
+    q[3..7].copy_from_slice(&f.root_quat_wxyz);
+    for (name, x) in r.trajectory.joint_names.iter().zip(&f.joint_pos) {
+        let j = model.joint_id(name).expect("joint");
+        q[model.idx_q(j)] = *x;
+    }
+    q
+}
+
+/// Every physical claim of a converged report, checked from its knots and frames.
+fn reevaluate(t: &Task, plan: &ContactPlan, model: &robots::Model, r: &Report) {
+    assert!(r.converged, "{}", r.feedback);
+    assert!((r.cost - r.residual - r.jerk).abs() < 1e-9 && r.jerk > 0.0 && r.residual >= 0.0);
+    let weight = model.total_mass * 9.81;
+    let mu = Settings::default().mu;
+    let mut data = robots::Data::new(model);
+    let mut cm = robots::Centroidal::new(model);
+    let mut worst_momentum = 0.0f64;
+    let sol = &r.solution;
+    for k in 0..sol.len() - 1 {
+        let (a, b) = (&sol[k], &sol[k + 1]);
+        assert!((b.t - a.t - a.dt).abs() < 1e-9);
+        let momentum =
+            |q: &[f64], v: &[f64], data: &mut robots::Data, cm: &mut robots::Centroidal| {
+                robots::forward_kinematics(model, data, q);
+                robots::centroidal_map(model, data, cm);
+                (&cm.map * nalgebra::DVector::from_column_slice(v), cm.com)
+            };
+        let (hb, _) = momentum(&b.q, &b.v, &mut data, &mut cm);
+        let (ha, com) = momentum(&a.q, &a.v, &mut data, &mut cm);
+        let mut force = Vec3::new(0.0, 0.0, -weight);
+        let mut torque = Vec3::zeros();
+        for f in a.forces.iter().filter(|f| f.on_object.is_none()) {
+            // The point is on the robot: a corner or the origin of the channel's contact frame.
+            let frame = model
+                .contact_for_channel(&t.scene.channels[f.channel].name)
+                .expect("contact frame");
+            let pose: Se3 = frame.world_pose(&data.body_pose[frame.body]);
+            let mut on_robot = vec![pose.trans];
+            on_robot.extend(frame.corners(&data.body_pose[frame.body]));
+            let p = v3(f.point);
+            let gap = on_robot
+                .iter()
+                .map(|x| (x - p).norm())
+                .fold(f64::INFINITY, f64::min);
+            assert!(gap < 1e-9, "knot {k}: a force acts {gap} m off the robot");
+            force += v3(f.force);
+            torque += (p - com).cross(&v3(f.force));
+        }
+        for r in 0..3 {
+            worst_momentum = worst_momentum
+                .max((hb[r] - ha[r] - a.dt * force[r]).abs() / model.total_mass)
+                .max((hb[3 + r] - ha[3 + r] - a.dt * torque[r]).abs() / model.total_mass);
+        }
+        for f in &a.forces {
+            let (n, fv) = (v3(f.normal), v3(f.force));
+            let normal = fv.dot(&n);
+            let tangent = (fv - n * normal).norm();
+            assert!(
+                normal >= -1e-3 * weight,
+                "knot {k}: a contact pulls ({normal} N)"
+            );
+            // The pyramid of half-width μ along two axes lies inside the cone of √2 μ.
+            assert!(
+                tangent <= std::f64::consts::SQRT_2 * mu * normal + 1e-3 * weight,
+                "knot {k}: {tangent} N tangential against {normal} N normal"
+            );
+        }
+    }
+    assert!(
+        worst_momentum < 5e-3,
+        "momentum balance off by {worst_momentum} m/s"
+    );
+    // Objects: Newton's law from the forces on them (support forces, and the palms' forces
+    // on the robot, reversed).
+    let mut worst_object = 0.0f64;
+    for k in 0..sol.len() - 1 {
+        let (a, b) = (&sol[k], &sol[k + 1]);
+        for (s, &o) in movables(t).iter().enumerate() {
+            let m = t.scene.objects[o].mass;
+            let mut force = Vec3::new(0.0, 0.0, -m * 9.81);
+            for f in &a.forces {
+                if f.on_object == Some(o) {
+                    force += v3(f.force);
+                }
+                if f.reaction_on == Some(o) {
+                    force -= v3(f.force);
+                }
+            }
+            for d in 0..3 {
+                let dv = b.twists[s][d] - a.twists[s][d];
+                worst_object = worst_object.max((dv - a.dt * force[d] / m).abs());
+            }
+        }
+    }
+    assert!(
+        worst_object < 5e-3,
+        "an object's momentum is off by {worst_object} m/s"
+    );
+    // Frames: 50 Hz to the end, unit quaternions, limits, contacts that stay put.
+    let tr = &r.trajectory;
+    let total: f64 = r.durations.iter().sum();
+    assert_eq!(tr.frames.len(), (total * 50.0 + 1e-9).floor() as usize + 1);
+    assert_eq!(tr.joint_names, robots::g1::SDK_JOINT_ORDER);
+    let mut held: [Option<(usize, Vec3)>; 4] = [None; 4];
+    let mut worst_slip = 0.0f64;
+    for (i, f) in tr.frames.iter().enumerate() {
+        assert!((f.t - i as f64 / 50.0).abs() < 1e-9 || i + 1 == tr.frames.len());
+        let qn: f64 = f.root_quat_wxyz.iter().map(|x| x * x).sum();
+        assert!((qn - 1.0).abs() < 1e-9);
+        let q = frame_q(model, r, f);
+        for (name, (&x, &v)) in tr
+            .joint_names
+            .iter()
+            .zip(f.joint_pos.iter().zip(&f.joint_vel))
+        {
+            let j = model.joint_id(name).expect("joint");
+            assert!(
+                x >= model.lower[j] - 1e-6 && x <= model.upper[j] + 1e-6,
+                "{name} at {x}"
+            );
+            assert!(
+                v.abs() <= model.velocity_limit[j] + 1e-2,
+                "{name} at {v} rad/s"
+            );
+        }
+        robots::forward_kinematics(model, &mut data, &q);
+        let movable = movables(t);
+        for (c, name) in scenes::scene::ROBOT_CHANNELS.iter().enumerate() {
+            let frame = model.contact_for_channel(name).expect("contact frame");
+            let mut at = frame.world_pose(&data.body_pose[frame.body]).trans;
+            // On a movable object the contact stays put in the object's frame.
+            let held_object = plan.modes[f.mode].values[c]
+                .env_id()
+                .and_then(|e| t.scene.feature(e))
+                .and_then(|feat| movable.iter().position(|&o| o == feat.object));
+            if let Some(s) = held_object {
+                let [w, _, _, z] = f.object_quat_wxyz[s];
+                let yaw = 2.0 * z.atan2(w);
+                let rel = at - v3(f.object_pos[s]);
+                let (sn, cs) = yaw.sin_cos();
+                at = Vec3::new(cs * rel.x + sn * rel.y, -sn * rel.x + cs * rel.y, rel.z);
+            }
+            held[c] = match (f.contact[c], held[c]) {
+                (false, _) => None,
+                (true, None) => Some((i, at)),
+                (true, Some((start, p0))) => {
+                    worst_slip = worst_slip.max((at - p0).norm());
+                    Some((start, p0))
+                }
+            };
+        }
+    }
+    assert!(
+        worst_slip < 0.01,
+        "a contact moved {worst_slip} m during its phase"
+    );
+    eprintln!(
+        "re-evaluated: momentum within {worst_momentum:.2e} m/s, contacts within {worst_slip:.4} m"
+    );
+}
+
+fn movables(t: &Task) -> Vec<usize> {
+    (0..t.scene.objects.len())
+        .filter(|&o| t.scene.objects[o].is_movable())
+        .collect()
+}
+
+/// A step with the box at rest: standing, one foot lifted, set down again.
+#[test]
+fn a_step_converges_and_its_physics_holds() {
+    let t = task("parkour_pick_place_2/default/place_box_on_table");
+    let model = robots::g1::model();
+    let p = plan(&t, "parkour_pick_place_2.py", 3);
+    let r = optimize(&t, &p, &model);
+    reevaluate(&t, &p, &model, &r);
+    assert_eq!(r.knots, 4 * 3 + 1);
+    assert!(
+        r.trajectory
+            .frames
+            .iter()
+            .any(|f| !f.contact[0] || !f.contact[1]),
+        "a foot leaves the floor"
+    );
+}
+
+/// A step, the palms on the box, the box lifted off the floor: the palms squeeze it enough
+/// for friction to carry its weight.
+#[test]
+fn lifting_the_box_converges_and_its_physics_holds() {
+    let t = task("parkour_pick_place_2/default/place_box_on_table");
+    let model = robots::g1::model();
+    let p = plan(&t, "parkour_pick_place_2.py", 5);
+    let r = optimize(&t, &p, &model);
+    reevaluate(&t, &p, &model, &r);
+    // In the last mode the box hangs between the palms (Newton's law on it is checked above,
+    // with the palms' forces inside their cones): nothing supports it, and as it starts and
+    // ends the mode at rest, the palms' impulse over the mode is its weight's.
+    let box_o = t.scene.object_index("white_box").expect("box");
+    let s = movables(&t).iter().position(|&o| o == box_o).expect("slot");
+    let lifted: Vec<_> = r.solution.iter().filter(|k| k.mode == 4).collect();
+    assert!(
+        lifted
+            .iter()
+            .all(|k| k.forces.iter().all(|f| f.on_object != Some(box_o)))
+    );
+    let impulse: f64 = lifted
+        .iter()
+        .map(|k| {
+            let up: f64 = k
+                .forces
+                .iter()
+                .filter(|f| f.reaction_on == Some(box_o))
+                .map(|f| -f.force[2])
+                .sum();
+            up * k.dt
+        })
+        .sum();
+    let span: f64 = lifted.iter().map(|k| k.dt).sum();
+    let weight = t.scene.objects[box_o].mass * 9.81;
+    let last = r.solution.last().expect("knots");
+    assert!(
+        last.twists[s].iter().all(|w| w.abs() < 5e-3),
+        "{:?}",
+        last.twists[s]
+    );
+    assert!(
+        (impulse - weight * span).abs() < 0.05 * weight * span,
+        "the palms give {impulse} N s against the weight's {} N s",
+        weight * span
+    );
+}
