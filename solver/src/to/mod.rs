@@ -133,6 +133,8 @@ pub struct KnotSolution {
     pub q: Vec<f64>,
     /// Robot velocity.
     pub v: Vec<f64>,
+    /// Robot acceleration over the interval starting here.
+    pub a: Vec<f64>,
     /// Contact forces acting over the interval starting here.
     pub forces: Vec<AppliedForce>,
     /// Pose (x, y, z, yaw) of each movable object.
@@ -307,6 +309,7 @@ fn knot_solutions(p: &Problem, st: &problem::State) -> Vec<KnotSolution> {
                 mode: p.kin.layout.knots[k].mode,
                 q: st.kin.q[k].clone(),
                 v: st.v[k].clone(),
+                a: st.a[k].clone(),
                 forces,
                 objects: st.kin.obj[k].clone(),
                 twists: st.w[k].clone(),

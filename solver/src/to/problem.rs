@@ -692,7 +692,6 @@ impl<'a> Problem<'a> {
             .iter()
             .map(|s| 0.5 * s.weight * s.value * s.value)
             .sum::<f64>()
-            * 2.0
     }
 
     fn jerk_terms(&self, st: &State) -> Vec<Square> {

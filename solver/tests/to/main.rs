@@ -134,6 +134,24 @@ fn reevaluate(t: &Task, plan: &ContactPlan, model: &robots::Model, r: &Report) {
         worst_momentum < 5e-3,
         "momentum balance off by {worst_momentum} m/s"
     );
+    // The jerk part of eq. 3: w_j Σ ‖(a_k − a_{k−1}) / dt_k‖² dt_k over the 29 joints, the
+    // last knot having no control.
+    let w_j = Settings::default().w_jerk;
+    let jerk: f64 = (1..sol.len() - 1)
+        .map(|k| {
+            let dt = sol[k].dt;
+            (6..model.nv)
+                .map(|j| ((sol[k].a[j] - sol[k - 1].a[j]) / dt).powi(2))
+                .sum::<f64>()
+                * dt
+                * w_j
+        })
+        .sum();
+    assert!(
+        (jerk - r.jerk).abs() <= 1e-9 * (1.0 + jerk),
+        "jerk {} against {jerk}",
+        r.jerk
+    );
     // Objects: Newton's law from the forces on them (support forces, and the palms' forces
     // on the robot, reversed).
     let mut worst_object = 0.0f64;
