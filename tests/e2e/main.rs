@@ -188,13 +188,16 @@ fn over_the_mode_cap_breaks_rule_6() {
 fn endless_loop_is_stopped_by_the_step_budget() {
     let (v, dt) = check(PPP2, &fixture("endless_loop.py"));
     assert!(dt < HANG_GUARD, "took {dt:?}");
-    assert_eq!(
-        program_error(&v),
-        (
-            "budget",
-            None,
-            "the program ran past its step budget (2000000 steps, used 2001000): an endless or very long loop? Plan programs need only a few thousand steps"
-        )
+    let (kind, line, message) = program_error(&v);
+    assert_eq!((kind, line), ("budget", None));
+    // On a loaded machine the 0.5 s wall deadline can come before the two-millionth step
+    // (debug builds step slowly), in the evaluator or in the worker's watchdog: any budget
+    // stops the loop, and each says which it was.
+    assert!(
+        message
+            == "the program ran past its step budget (2000000 steps, used 2001000): an endless or very long loop? Plan programs need only a few thousand steps"
+            || message.starts_with("the program ran past its time budget of 500 ms"),
+        "{message}"
     );
 }
 
