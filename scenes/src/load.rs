@@ -264,8 +264,8 @@ pub fn parse_scene(file: &str, text: &str) -> Result<Scene, SceneError> {
                 format!("half-extents must be positive, found {bad}"),
             ));
         }
-        // Scene files may give a movable object's mass; SCENES.md gives none, and 2 kg is
-        // what the benchmark's boxes (empty cardboard and plastic crates) weigh.
+        // Scene files may give a movable object's mass. SCENES.md gives none; the default is
+        // a light box's, our choice, and the TO's object dynamics depend on it.
         let mass = match t.get("mass") {
             Some(v) => as_f64(&cx, &c, "mass", v)?,
             None => DEFAULT_MASS,
