@@ -1,5 +1,6 @@
 //! Kinematic-check benchmark: wall time per plan over the reference plans (one core).
-//! Run with `cargo bench -p solver`. Targets: median < 0.3 s, max < 1 s.
+//! Run with `cargo bench -p solver`. Targets: median < 0.3 s, max < 1 s. `BENCH_QP=structured`
+//! solves the QPs with the structured interior point instead of clarabel, for comparison.
 
 use std::path::PathBuf;
 
@@ -77,7 +78,11 @@ fn main() {
         let Ok((plan, _)) = evaluate(&task.scene, &src, &Limits::default()) else {
             continue;
         };
-        let r = check(&task.scene, &model, &plan, &Settings::default());
+        let settings = Settings {
+            structured: std::env::var("BENCH_QP").is_ok_and(|v| v == "structured"),
+            ..Settings::default()
+        };
+        let r = check(&task.scene, &model, &plan, &settings);
         let verdict = if r.feasible {
             "feasible".to_string()
         } else {

@@ -1,6 +1,7 @@
 //! TO benchmark: wall time per plan and per knot-iteration over the feasible reference plans
 //! (one core). Run with `cargo bench -p solver --bench to`. `TO_BENCH_MODES=n` optimises the
-//! first n modes of each plan only; `TO_BENCH_ITERS=n` caps the SQP iterations.
+//! first n modes of each plan only; `TO_BENCH_ITERS=n` caps the SQP iterations;
+//! `BENCH_QP=clarabel` solves the TO's QPs with clarabel instead of the structured interior point.
 
 use std::path::PathBuf;
 
@@ -51,6 +52,8 @@ fn main() {
     if let Some(n) = env_usize("TO_BENCH_ITERS") {
         settings.sqp.max_iter = n;
     }
+    settings.sqp.structured = std::env::var("BENCH_QP").map_or(true, |v| v != "clarabel");
+    let ik_settings = solver::ik::Settings::default();
     println!(
         "{:<52} {:>5} {:>5} {:>6} {:>9} {:>5} {:>9} {:>8} {:>12}",
         "plan", "modes", "knots", "vars", "converged", "iters", "cost", "time s", "ms/knot-iter"
@@ -69,7 +72,7 @@ fn main() {
             plan.modes.truncate(n);
             plan.sources.truncate(n);
         }
-        let ik = solver::ik::check(&task.scene, &model, &plan, &solver::ik::Settings::default());
+        let ik = solver::ik::check(&task.scene, &model, &plan, &ik_settings);
         let r = match solver::to::optimize(
             &task.scene,
             &model,

@@ -30,8 +30,11 @@ fn main() {
     if let Some(n) = std::env::var("ITERS").ok().and_then(|v| v.parse().ok()) {
         settings.sqp.max_iter = n;
     }
+    // QP=clarabel solves the TO's QPs with clarabel instead of the structured interior point.
+    settings.sqp.structured = std::env::var("QP").map_or(true, |v| v != "clarabel");
+    let ik_settings = solver::ik::Settings::default();
     let model = robots::g1::model();
-    let ik = solver::ik::check(&task.scene, &model, &plan, &solver::ik::Settings::default());
+    let ik = solver::ik::check(&task.scene, &model, &plan, &ik_settings);
     eprintln!("ik: feasible {} in {:.2} s", ik.feasible, ik.solve_time);
     let targets = &task.goal().targets;
     if let Ok((p, _)) = solver::to::setup(&task.scene, &model, &plan, targets, &ik, &settings) {

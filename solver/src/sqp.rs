@@ -36,6 +36,12 @@ pub trait Nlp {
     }
     /// Hard bounds on the step at `state` (joint limits, duration bounds), as QP rows.
     fn bounds(&self, state: &Self::State, qp: &mut Qp);
+    /// The time stage (knot) variable `i` belongs to, `None` for one that spans many (a
+    /// contact phase, a duration). A problem that stages its variables has its QPs solved by
+    /// the structure-exploiting interior point; one that does not, by clarabel.
+    fn stage(&self, _i: usize) -> Option<usize> {
+        None
+    }
     /// What variable `i` is, for trace lines.
     fn describe_var(&self, _i: usize) -> String {
         String::new()
@@ -57,8 +63,12 @@ pub struct Settings {
     pub rho_max: f64,
     /// First Levenberg–Marquardt damping.
     pub damping: f64,
-    /// Clarabel iterations per QP.
+    /// Interior-point iterations per QP.
     pub qp_iter: u32,
+    /// Solve staged problems' QPs with the structured interior point, else with clarabel.
+    /// The TO turns it on; the kinematic check keeps clarabel, whose small QPs it solves
+    /// faster today and whose verdicts the reference plans were tuned on.
+    pub structured: bool,
 }
 
 impl Default for Settings {
@@ -70,6 +80,7 @@ impl Default for Settings {
             rho_max: 5e4,
             damping: 1e-2,
             qp_iter: 60,
+            structured: false,
         }
     }
 }
@@ -168,9 +179,15 @@ fn build_qp<P: Nlp>(
     costs: &[Square],
     rho: f64,
     damping: f64,
+    structured: bool,
 ) -> Qp {
     let n = p.n();
     let mut qp = Qp::new(n);
+    if structured {
+        for i in 0..n {
+            qp.set_stage(i, p.stage(i));
+        }
+    }
     for s in costs {
         qp.add_square(&s.jac, s.value, s.weight);
     }
@@ -193,6 +210,9 @@ fn build_qp<P: Nlp>(
         }
         let t = qp.add_var();
         qp.add_c(t, rho * p.row_weight(r));
+        if structured {
+            qp.set_stage(t, r.jac.iter().filter_map(|&(i, _)| p.stage(i)).max());
+        }
         let mut a = r.jac.clone();
         if r.eq {
             // |v + a·d| ≤ t.
@@ -237,7 +257,15 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
         let merit = merit_of(&rows, &costs);
         let model_costs: &[Square] = if restoring { &[] } else { &costs };
         let tq = Instant::now();
-        let qp = build_qp(p, &state, &rows, model_costs, rho, damping);
+        let qp = build_qp(
+            p,
+            &state,
+            &rows,
+            model_costs,
+            rho,
+            damping,
+            settings.structured,
+        );
         let (qs, sol) = qp.solve(settings.qp_iter);
         if trace {
             eprintln!(

@@ -398,7 +398,7 @@ fn cause_of(
             format!("{x} collides with {y} ({amount:.3} m too close)"),
             Some((x.clone(), y.clone())),
         ),
-        What::Dynamics(_) | What::Friction | What::VelocityLimit => (
+        What::Dynamics(_) | What::Friction | What::VelocityLimit | What::PositionLimit => (
             "numerical",
             "a TO row in the kinematic check".to_string(),
             None,

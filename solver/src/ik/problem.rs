@@ -42,6 +42,8 @@ pub enum What {
     Friction,
     /// TO: a joint velocity over its limit.
     VelocityLimit,
+    /// TO: a joint position over its limit between two knots.
+    PositionLimit,
 }
 
 /// Where a row comes from.

@@ -51,6 +51,10 @@ impl Nlp for Problem<'_> {
         }
     }
 
+    fn stage(&self, i: usize) -> Option<usize> {
+        (i < self.vars.stride * self.vars.knots).then(|| i / self.vars.stride)
+    }
+
     fn name(&self) -> &'static str {
         "ik"
     }

@@ -61,6 +61,9 @@ impl Default for Settings {
                 // 0.01, lifting the box stalled at its first step).
                 rho: 50.0,
                 damping: 1.0,
+                // The TO's QPs have dense per-knot blocks; on long plans the structured
+                // interior point solves them several times faster than clarabel.
+                structured: true,
                 ..sqp::Settings::default()
             },
         }

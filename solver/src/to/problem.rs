@@ -22,6 +22,9 @@ use crate::sqp::Nlp;
 
 use super::Settings;
 
+/// A joint whose peak inside an interval comes within this of a limit (rad) gets a row.
+const INTERVAL_LIMIT_NEAR: f64 = 0.05;
+
 /// Gravity, m/s².
 pub const GRAVITY: f64 = 9.81;
 
@@ -110,6 +113,8 @@ pub struct Problem<'a> {
     dyn_offset: usize,
     /// Dynamics variables per knot.
     dyn_stride: usize,
+    /// End of each knot's force variables.
+    force_end: Vec<usize>,
     /// First duration variable.
     dur_offset: usize,
     /// Total variables.
@@ -148,6 +153,7 @@ impl<'a> Problem<'a> {
         let dyn_stride = 2 * nv + 6 + 4 * ns;
         let mut next = dyn_offset + dyn_stride * knots;
         let mut forces = Vec::with_capacity(knots);
+        let mut force_end = Vec::with_capacity(knots);
         for k in 0..knots {
             let mode = kin.layout.knots[k].mode;
             let mut pts = Vec::new();
@@ -170,6 +176,7 @@ impl<'a> Problem<'a> {
                 }
             }
             forces.push(pts);
+            force_end.push(next);
         }
         let dur_offset = next;
         let n = next + modes;
@@ -203,6 +210,7 @@ impl<'a> Problem<'a> {
             forces,
             dyn_offset,
             dyn_stride,
+            force_end,
             dur_offset,
             n,
             objects,
@@ -683,6 +691,50 @@ impl<'a> Problem<'a> {
                 });
             }
         }
+        if k + 1 < self.knots() {
+            self.interval_limit_rows(st, k, rows);
+        }
+    }
+
+    /// Joint position limits inside interval `k`: the knots are bounded (and clamped), but
+    /// `q(τ) = q_k + v_k τ + ½ a_k τ²` can peak between them. One row per joint whose
+    /// peak `τ* = −v/a` falls inside the interval near a limit, at `τ*`; with `τ*` held
+    /// (its own first-order change does not move the peak's value) the row is linear.
+    fn interval_limit_rows(&self, st: &State, k: usize, rows: &mut Vec<Row>) {
+        let model = self.kin.model;
+        let dt = self.dt(st, k);
+        for j in 0..model.njoints() {
+            let (iv, iq) = (model.idx_v(j), model.idx_q(j));
+            let (v, a) = (st.v[k][iv], st.a[k][iv]);
+            if a == 0.0 {
+                continue;
+            }
+            let tau = -v / a;
+            if !(tau > 0.0 && tau < dt) {
+                continue;
+            }
+            let peak = st.kin.q[k][iq] + v * tau + 0.5 * a * tau * tau;
+            for (sign, margin) in [(1.0, peak - model.lower[j]), (-1.0, model.upper[j] - peak)] {
+                if !margin.is_finite() || margin > INTERVAL_LIMIT_NEAR {
+                    continue;
+                }
+                rows.push(Row {
+                    value: margin,
+                    jac: vec![
+                        (self.kin.vars.robot(k, iv), sign),
+                        (self.v_var(k, iv), sign * tau),
+                        (self.a_var(k, iv), sign * 0.5 * tau * tau),
+                    ],
+                    eq: false,
+                    label: Label {
+                        knot: k,
+                        channel: None,
+                        env_id: None,
+                        what: What::PositionLimit,
+                    },
+                });
+            }
+        }
     }
 
     /// The jerk part of the cost (paper eq. 3): `w_j Σ ‖(a_k − a_{k−1}) / dt‖² dt` over the
@@ -939,6 +991,22 @@ impl Nlp for Problem<'_> {
 
     fn name(&self) -> &'static str {
         "to"
+    }
+
+    fn stage(&self, i: usize) -> Option<usize> {
+        let kin_end = self.kin.vars.stride * self.knots();
+        let force_start = self.dyn_offset + self.dyn_stride * self.knots();
+        if i < kin_end {
+            Some(i / self.kin.vars.stride)
+        } else if i < self.dyn_offset {
+            None
+        } else if i < force_start {
+            Some((i - self.dyn_offset) / self.dyn_stride)
+        } else if i < self.dur_offset {
+            Some(self.force_end.partition_point(|&e| e <= i))
+        } else {
+            None
+        }
     }
 
     fn describe_var(&self, i: usize) -> String {

@@ -178,6 +178,16 @@ fn reevaluate(t: &Task, plan: &ContactPlan, model: &robots::Model, r: &Report) {
         worst_object < 5e-3,
         "an object's momentum is off by {worst_object} m/s"
     );
+    // Knots: the joint limits hold exactly (they are bounds of every step).
+    for (k, ks) in r.solution.iter().enumerate() {
+        for j in 0..model.njoints() {
+            let x = ks.q[model.idx_q(j)];
+            assert!(
+                x >= model.lower[j] - 1e-9 && x <= model.upper[j] + 1e-9,
+                "joint {j} at {x} at knot {k}"
+            );
+        }
+    }
     // Frames: 50 Hz to the end, unit quaternions, limits, contacts that stay put.
     let tr = &r.trajectory;
     let total: f64 = r.durations.iter().sum();
@@ -196,9 +206,12 @@ fn reevaluate(t: &Task, plan: &ContactPlan, model: &robots::Model, r: &Report) {
             .zip(f.joint_pos.iter().zip(&f.joint_vel))
         {
             let j = model.joint_id(name).expect("joint");
+            // Between knots the limits are rows of the TO, met to its feasibility tolerance.
+            let tol = solver::sqp::Settings::default().tol;
             assert!(
-                x >= model.lower[j] - 1e-6 && x <= model.upper[j] + 1e-6,
-                "{name} at {x}"
+                x >= model.lower[j] - tol && x <= model.upper[j] + tol,
+                "{name} at {x} at {:.3} s",
+                f.t
             );
             assert!(
                 v.abs() <= model.velocity_limit[j] + 1e-2,

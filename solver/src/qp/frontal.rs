@@ -1,0 +1,461 @@
+//! A sparse LDLᵀ of a symmetric quasi-definite matrix whose unknowns come in a chain of
+//! groups (a knot's variables and the equality rows that end at it), by the frontal
+//! method: groups are eliminated in order, each from a dense front that holds the group and
+//! the later unknowns it couples to after fill. With a time chain the fronts stay the size of
+//! one knot plus its interface to the next, so the cost grows linearly with the knots, and
+//! the dense kernels (faer) run at BLAS-3 speed. Any structure is factored correctly; the
+//! chain only decides the speed.
+//!
+//! Quasi-definite (positive block on the variables, negative on the equality rows) means no
+//! pivoting is needed in any order; pivots of the wrong sign or too small are replaced by a
+//! small value of the expected sign (dynamic regularisation) and counted.
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::ldlt::factor::{
+    LdltRegularization, cholesky_in_place, cholesky_in_place_scratch,
+};
+use faer::linalg::matmul::matmul;
+use faer::linalg::triangular_solve::{
+    solve_unit_lower_triangular_in_place, solve_unit_upper_triangular_in_place,
+};
+use faer::{Accum, Mat, Par};
+
+/// The pattern of a chain-structured matrix: the elimination order, the groups and the
+/// lower triangle in that order.
+pub struct Symbolic {
+    /// Elimination position of each unknown.
+    pos: Vec<usize>,
+    /// Unknown at each position.
+    unknown: Vec<usize>,
+    groups: Vec<Group>,
+    /// Lower triangle by column, in positions: column `c` holds rows `row[col[c]..col[c+1]]`,
+    /// increasing, its diagonal first.
+    col: Vec<usize>,
+    row: Vec<usize>,
+}
+
+/// One group: the positions `start..start + len`, and the later positions it updates.
+struct Group {
+    start: usize,
+    len: usize,
+    update: Vec<usize>,
+}
+
+impl Symbolic {
+    /// The pattern over `n` unknowns, `group[u]` being the group of unknown `u` (groups are
+    /// eliminated in increasing order) and `pairs` the coupled unknown pairs (either order,
+    /// repeats allowed; diagonals are always present).
+    pub fn new(group: &[usize], pairs: impl Iterator<Item = (usize, usize)>) -> Symbolic {
+        let n = group.len();
+        let mut unknown: Vec<usize> = (0..n).collect();
+        unknown.sort_by_key(|&u| (group[u], u));
+        let mut pos = vec![0; n];
+        for (p, &u) in unknown.iter().enumerate() {
+            pos[u] = p;
+        }
+        let mut entries: Vec<(usize, usize)> = pairs
+            .map(|(a, b)| {
+                let (pa, pb) = (pos[a], pos[b]);
+                (pa.min(pb), pa.max(pb))
+            })
+            .chain((0..n).map(|p| (p, p)))
+            .collect();
+        entries.sort_unstable();
+        entries.dedup();
+        let mut col = vec![0; n + 1];
+        let mut row = Vec::with_capacity(entries.len());
+        for &(c, r) in &entries {
+            col[c + 1] += 1;
+            row.push(r);
+        }
+        for c in 0..n {
+            col[c + 1] += col[c];
+        }
+        let mut groups = Vec::new();
+        let mut start = 0;
+        let mut carried: Vec<usize> = Vec::new();
+        while start < n {
+            let g = group[unknown[start]];
+            let mut end = start;
+            while end < n && group[unknown[end]] == g {
+                end += 1;
+            }
+            let mut update: Vec<usize> = carried.iter().copied().filter(|&p| p >= end).collect();
+            for c in start..end {
+                update.extend(
+                    row[col[c]..col[c + 1]]
+                        .iter()
+                        .copied()
+                        .filter(|&r| r >= end),
+                );
+            }
+            update.sort_unstable();
+            update.dedup();
+            carried = update.clone();
+            groups.push(Group {
+                start,
+                len: end - start,
+                update,
+            });
+            start = end;
+        }
+        Symbolic {
+            pos,
+            unknown,
+            groups,
+            col,
+            row,
+        }
+    }
+
+    /// Number of stored lower-triangle entries (the values [`factor`] takes).
+    pub fn nnz(&self) -> usize {
+        self.row.len()
+    }
+
+    /// Where entry (`a`, `b`) (unknowns, either order) sits among the values, if present.
+    pub fn entry(&self, a: usize, b: usize) -> Option<usize> {
+        let (pa, pb) = (self.pos[a], self.pos[b]);
+        let (c, r) = (pa.min(pb), pa.max(pb));
+        let rows = &self.row[self.col[c]..self.col[c + 1]];
+        rows.binary_search(&r).ok().map(|k| self.col[c] + k)
+    }
+
+    /// Number of groups.
+    pub fn groups(&self) -> usize {
+        self.groups.len()
+    }
+
+    /// Each group's size and update size, for figures.
+    pub fn sizes(&self) -> Vec<(usize, usize)> {
+        self.groups
+            .iter()
+            .map(|g| (g.len, g.update.len()))
+            .collect()
+    }
+
+    /// The largest front (group plus update), for figures.
+    pub fn largest_front(&self) -> usize {
+        self.groups
+            .iter()
+            .map(|g| g.len + g.update.len())
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Dense flops of one factorisation, for figures.
+    pub fn flops(&self) -> f64 {
+        self.groups
+            .iter()
+            .map(|g| {
+                let (a, u) = (g.len as f64, g.update.len() as f64);
+                a * a * a / 3.0 + a * a * u + a * u * u
+            })
+            .sum()
+    }
+
+    /// `y = K x` for the matrix with these `values`, unknowns in their own order.
+    pub fn multiply(&self, values: &[f64], x: &[f64]) -> Vec<f64> {
+        let mut y = vec![0.0; x.len()];
+        for c in 0..self.unknown.len() {
+            let uc = self.unknown[c];
+            for k in self.col[c]..self.col[c + 1] {
+                let ur = self.unknown[self.row[k]];
+                y[ur] += values[k] * x[uc];
+                if ur != uc {
+                    y[uc] += values[k] * x[ur];
+                }
+            }
+        }
+        y
+    }
+}
+
+/// A factor: per group the unit-lower `L11` with `D` on its diagonal, and `L21`.
+pub struct Factor {
+    l11: Vec<Mat<f64>>,
+    l21: Vec<Mat<f64>>,
+    /// Pivots replaced by the dynamic regularisation.
+    pub regularized: usize,
+}
+
+/// Factors the matrix with `values` (aligned with the symbolic entries); `positive[u]` says
+/// whether unknown `u`'s pivot is expected positive. Pivots below `eps` in the expected
+/// direction are replaced by `±delta`.
+pub fn factor(sym: &Symbolic, values: &[f64], positive: &[bool], delta: f64, eps: f64) -> Factor {
+    let n = sym.unknown.len();
+    let signs: Vec<i8> = (0..n)
+        .map(|p| if positive[sym.unknown[p]] { 1 } else { -1 })
+        .collect();
+    let mut loc = vec![usize::MAX; n];
+    let mut carry: Option<(Vec<usize>, Mat<f64>)> = None;
+    let mut out = Factor {
+        l11: Vec::with_capacity(sym.groups.len()),
+        l21: Vec::with_capacity(sym.groups.len()),
+        regularized: 0,
+    };
+    for g in &sym.groups {
+        let (a, u) = (g.len, g.update.len());
+        for i in 0..a {
+            loc[g.start + i] = i;
+        }
+        for (j, &p) in g.update.iter().enumerate() {
+            loc[p] = a + j;
+        }
+        let mut front = Mat::<f64>::zeros(a + u, a + u);
+        for c in g.start..g.start + a {
+            for k in sym.col[c]..sym.col[c + 1] {
+                front[(loc[sym.row[k]], c - g.start)] += values[k];
+            }
+        }
+        if let Some((idx, s)) = carry.take() {
+            for (jb, &pb) in idx.iter().enumerate() {
+                let cb = loc[pb];
+                for (ja, &pa) in idx.iter().enumerate().skip(jb) {
+                    front[(loc[pa], cb)] += s[(ja, jb)];
+                }
+            }
+        }
+        let (mut l11, _, mut b, mut c) = front.as_mut().split_at_mut(a, a);
+        let reg = LdltRegularization {
+            dynamic_regularization_signs: Some(&signs[g.start..g.start + a]),
+            dynamic_regularization_delta: delta,
+            dynamic_regularization_epsilon: eps,
+        };
+        let mut mem = MemBuffer::new(cholesky_in_place_scratch::<f64>(
+            a,
+            Par::Seq,
+            Default::default(),
+        ));
+        match cholesky_in_place(
+            l11.as_mut(),
+            reg,
+            Par::Seq,
+            MemStack::new(&mut mem),
+            Default::default(),
+        ) {
+            Ok(info) => out.regularized += info.dynamic_regularization_count,
+            // With a sign for every pivot the regularisation replaces zero pivots; this arm
+            // only guards a future change of faer's contract.
+            Err(_) => out.regularized += a,
+        }
+        // B ← B L11⁻ᵀ, then L21 = B D⁻¹ and C ← C − L21 Bᵀ.
+        solve_unit_lower_triangular_in_place(l11.as_ref(), b.as_mut().transpose_mut(), Par::Seq);
+        let mut l21 = b.to_owned();
+        for i in 0..a {
+            let d = l11[(i, i)];
+            for j in 0..u {
+                l21[(j, i)] /= d;
+            }
+        }
+        matmul(
+            c.as_mut(),
+            Accum::Add,
+            l21.as_ref(),
+            b.as_ref().transpose(),
+            -1.0,
+            Par::Seq,
+        );
+        carry = Some((g.update.clone(), c.to_owned()));
+        out.l11.push(l11.to_owned());
+        out.l21.push(l21);
+    }
+    out
+}
+
+impl Factor {
+    /// Solves `K x = rhs` in place (unknowns in their own order).
+    pub fn solve(&self, sym: &Symbolic, rhs: &mut [f64]) {
+        let n = sym.unknown.len();
+        let mut x: Vec<f64> = (0..n).map(|p| rhs[sym.unknown[p]]).collect();
+        let widest = sym.groups.iter().map(|g| g.update.len()).max().unwrap_or(0);
+        let mut xu = Mat::<f64>::zeros(widest, 1);
+        for (gi, g) in sym.groups.iter().enumerate() {
+            let (l11, l21, u) = (&self.l11[gi], &self.l21[gi], g.update.len());
+            let seg = &mut x[g.start..g.start + g.len];
+            let mut seg = faer::MatMut::from_column_major_slice_mut(seg, g.len, 1);
+            solve_unit_lower_triangular_in_place(l11.as_ref(), seg.as_mut(), Par::Seq);
+            let mut xu = xu.as_mut().subrows_mut(0, u);
+            matmul(
+                xu.as_mut(),
+                Accum::Replace,
+                l21.as_ref(),
+                seg.as_ref(),
+                1.0,
+                Par::Seq,
+            );
+            for (j, &p) in g.update.iter().enumerate() {
+                x[p] -= xu[(j, 0)];
+            }
+        }
+        for (gi, g) in sym.groups.iter().enumerate() {
+            for i in 0..g.len {
+                x[g.start + i] /= self.l11[gi][(i, i)];
+            }
+        }
+        for (gi, g) in sym.groups.iter().enumerate().rev() {
+            let (l11, l21, u) = (&self.l11[gi], &self.l21[gi], g.update.len());
+            let mut xu = xu.as_mut().subrows_mut(0, u);
+            for (j, &p) in g.update.iter().enumerate() {
+                xu[(j, 0)] = x[p];
+            }
+            let seg = &mut x[g.start..g.start + g.len];
+            let mut seg = faer::MatMut::from_column_major_slice_mut(seg, g.len, 1);
+            matmul(
+                seg.as_mut(),
+                Accum::Add,
+                l21.as_ref().transpose(),
+                xu.as_ref(),
+                -1.0,
+                Par::Seq,
+            );
+            solve_unit_upper_triangular_in_place(l11.as_ref().transpose(), seg.as_mut(), Par::Seq);
+        }
+        for (p, xp) in x.into_iter().enumerate() {
+            rhs[sym.unknown[p]] = xp;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A seeded uniform draw in [-1, 1).
+    fn rng(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    /// Dense Gaussian elimination with partial pivoting, the reference.
+    fn dense_solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
+        let n = b.len();
+        for k in 0..n {
+            let p = (k..n)
+                .max_by(|&i, &j| a[i][k].abs().total_cmp(&a[j][k].abs()))
+                .unwrap_or(k);
+            a.swap(k, p);
+            b.swap(k, p);
+            for i in k + 1..n {
+                let f = a[i][k] / a[k][k];
+                for j in k..n {
+                    a[i][j] -= f * a[k][j];
+                }
+                b[i] -= f * b[k];
+            }
+        }
+        let mut x = vec![0.0; n];
+        for k in (0..n).rev() {
+            let s: f64 = (k + 1..n).map(|j| a[k][j] * x[j]).sum();
+            x[k] = (b[k] - s) / a[k][k];
+        }
+        x
+    }
+
+    #[test]
+    fn a_chain_with_long_unknowns_solves_like_dense_elimination() {
+        // Five knots of four variables and two equality rows each, rows reaching back one
+        // knot, and two long variables coupled to every knot (like a duration or a contact
+        // phase): quasi-definite with the positive block diagonally dominant.
+        let mut seed = 11;
+        let (knots, nv, ne) = (5, 4, 2);
+        let n_var = knots * nv + 2;
+        let n = n_var + knots * ne;
+        let mut dense = vec![vec![0.0; n]; n];
+        let mut pairs = Vec::new();
+        let put = |dense: &mut Vec<Vec<f64>>,
+                   pairs: &mut Vec<(usize, usize)>,
+                   i: usize,
+                   j: usize,
+                   v: f64| {
+            dense[i][j] += v;
+            if i != j {
+                dense[j][i] += v;
+            }
+            pairs.push((i, j));
+        };
+        let mut group = vec![0; n];
+        for k in 0..knots {
+            for a in 0..nv {
+                let i = k * nv + a;
+                group[i] = k;
+                put(&mut dense, &mut pairs, i, i, 8.0 + rng(&mut seed));
+                for b in 0..a {
+                    put(&mut dense, &mut pairs, i, k * nv + b, 0.5 * rng(&mut seed));
+                }
+                if k > 0 {
+                    put(
+                        &mut dense,
+                        &mut pairs,
+                        i,
+                        (k - 1) * nv + a,
+                        0.5 * rng(&mut seed),
+                    );
+                }
+                for l in 0..2 {
+                    put(
+                        &mut dense,
+                        &mut pairs,
+                        i,
+                        knots * nv + l,
+                        0.3 * rng(&mut seed),
+                    );
+                }
+            }
+            for e in 0..ne {
+                let r = n_var + k * ne + e;
+                group[r] = k;
+                put(&mut dense, &mut pairs, r, r, -1e-6);
+                for a in 0..nv {
+                    put(&mut dense, &mut pairs, r, k * nv + a, rng(&mut seed));
+                    if k > 0 {
+                        put(&mut dense, &mut pairs, r, (k - 1) * nv + a, rng(&mut seed));
+                    }
+                }
+            }
+        }
+        for l in 0..2 {
+            let i = knots * nv + l;
+            group[i] = knots;
+            put(&mut dense, &mut pairs, i, i, 20.0);
+        }
+        let sym = Symbolic::new(&group, pairs.iter().copied());
+        let mut values = vec![0.0; sym.nnz()];
+        for (i, j) in pairs
+            .iter()
+            .copied()
+            .collect::<std::collections::BTreeSet<_>>()
+        {
+            let k = sym.entry(i, j).expect("every pair is stored");
+            values[k] = dense[i][j];
+        }
+        let positive: Vec<bool> = (0..n).map(|u| u < n_var).collect();
+        let f = factor(&sym, &values, &positive, 1e-9, 1e-14);
+        assert_eq!(f.regularized, 0);
+        let b: Vec<f64> = (0..n).map(|_| rng(&mut seed)).collect();
+        let mut x = b.clone();
+        f.solve(&sym, &mut x);
+        let reference = dense_solve(dense.clone(), b.clone());
+        let err = x
+            .iter()
+            .zip(&reference)
+            .map(|(a, r)| (a - r).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-9, "largest difference {err}");
+        let kx = sym.multiply(&values, &x);
+        let res = kx
+            .iter()
+            .zip(&b)
+            .map(|(a, r)| (a - r).abs())
+            .fold(0.0, f64::max);
+        assert!(res < 1e-9, "residual {res}");
+        // The fronts stay a knot wide: group, the next knot's coupled unknowns, the long ones.
+        assert!(
+            sym.largest_front() <= nv + ne + nv + ne + 2,
+            "front {}",
+            sym.largest_front()
+        );
+    }
+}
