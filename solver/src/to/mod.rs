@@ -197,6 +197,7 @@ fn describe(p: &Problem, r: &Row) -> String {
         ik::What::Dynamics(part) => format!("the {part} dynamics"),
         ik::What::Friction => "a friction cone".to_string(),
         ik::What::VelocityLimit => "a joint velocity limit".to_string(),
+        ik::What::PositionLimit => "a joint position limit between knots".to_string(),
         ik::What::Collision(a, b) => format!("clearance between {a} and {b}"),
         other => format!("{other:?}").to_lowercase(),
     };
