@@ -473,6 +473,15 @@ impl Newton<'_> {
     }
 }
 
+/// `½ xᵀPx + cᵀx` for P given by its upper-triangle triplets.
+pub fn objective(p: &[(usize, usize, f64)], c: &[f64], x: &[f64]) -> f64 {
+    let mut f: f64 = x.iter().zip(c).map(|(a, b)| a * b).sum();
+    for &(i, j, v) in p {
+        f += if i == j { 0.5 } else { 1.0 } * v * x[i] * x[j];
+    }
+    f
+}
+
 fn dot(a: &[(usize, f64)], x: &[f64]) -> f64 {
     a.iter().map(|&(i, v)| v * x[i]).sum()
 }
@@ -600,10 +609,7 @@ pub fn solve(pr: &Problem, max_iter: u32, tol: Tolerances) -> Solution {
         let gxv = gx(&x);
         let rz: Vec<f64> = (0..mi).map(|i| gxv[i] + s[i] - g[i]).collect();
         let gap: f64 = s.iter().zip(&z).map(|(a, b)| a * b).sum();
-        let mut pobj: f64 = x.iter().zip(pr.c).map(|(a, b)| a * b).sum();
-        for &(i, j, v) in pr.p {
-            pobj += if i == j { 0.5 } else { 1.0 } * v * x[i] * x[j];
-        }
+        let pobj = objective(pr.p, pr.c, &x);
         if !gap.is_finite() || !pobj.is_finite() {
             return fail(it, &log, false, x);
         }

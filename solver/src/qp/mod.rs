@@ -124,11 +124,7 @@ impl Qp {
 
     /// The objective at `x`.
     pub fn objective(&self, x: &[f64]) -> f64 {
-        let mut f: f64 = self.c.iter().zip(x).map(|(c, x)| c * x).sum();
-        for &(i, j, v) in &self.p {
-            f += if i == j { 0.5 } else { 1.0 } * v * x[i] * x[j];
-        }
-        f
+        ipm::objective(&self.p, &self.c, x)
     }
 
     /// Solves with the structured interior point, whatever the stages.
