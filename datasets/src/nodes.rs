@@ -9,10 +9,7 @@ use arrow_array::{
     UInt64Array,
 };
 use arrow_schema::{DataType, Field, Schema};
-use parquet::arrow::ArrowWriter;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
-use parquet::basic::Compression;
-use parquet::file::properties::WriterProperties;
 
 /// One node as the table stores it.
 #[derive(Clone, Debug, PartialEq)]
@@ -201,29 +198,7 @@ pub fn batch(rows: &[NodeRow]) -> Result<RecordBatch, String> {
 /// Writes `rows` to a Parquet file at `path`, atomically (temporary file, then rename).
 pub fn write(path: &Path, rows: &[NodeRow]) -> Result<(), String> {
     let b = batch(rows)?;
-    let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| err(&e))?;
-    }
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .ok_or_else(|| err(&"not a file path"))?;
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    let result = (|| -> Result<(), String> {
-        let file = std::fs::File::create(&tmp).map_err(|e| err(&e))?;
-        let props = WriterProperties::builder()
-            .set_compression(Compression::SNAPPY)
-            .build();
-        let mut w = ArrowWriter::try_new(file, b.schema(), Some(props)).map_err(|e| err(&e))?;
-        w.write(&b).map_err(|e| err(&e))?;
-        w.close().map_err(|e| err(&e))?;
-        std::fs::rename(&tmp, path).map_err(|e| err(&e))
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    crate::io::write_parquet(path, b.schema(), &[b])
 }
 
 /// (search_id, node_id, parent, score, band, program) of a row.

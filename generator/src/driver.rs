@@ -48,6 +48,12 @@ pub struct SearchOptions {
     pub progress: bool,
     /// How plan programs run.
     pub runner: Runner,
+    /// Keep the outcomes of valid programs here (the sweep writes their trajectories).
+    pub keep: Option<crate::evaluate::Kept>,
+    /// Frame rate of the trajectories, Hz.
+    pub fps: f64,
+    /// Draw the progress line inside this group (the sweep's) rather than alone.
+    pub multi: Option<indicatif::MultiProgress>,
 }
 
 /// Where a search keeps its files under `out`.
@@ -135,7 +141,7 @@ pub fn run(task: &Task, o: &SearchOptions) -> Result<(State, Summary), DriverErr
         budget: o.budget,
         workers: o.workers.max(1),
         backend,
-        evaluator: Arc::new(Evaluator::new(task.clone(), o.stage, o.runner.clone())),
+        evaluator: Arc::new(evaluator(task, o)),
     };
     let traffic = search.backend.clone();
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -189,12 +195,26 @@ pub fn run(task: &Task, o: &SearchOptions) -> Result<(State, Summary), DriverErr
     Ok((state, s))
 }
 
+/// The evaluator a search of `task` with options `o` uses (the sweep re-evaluates with the
+/// same one, so that a re-evaluation gives the same result).
+pub fn evaluator(task: &Task, o: &SearchOptions) -> Evaluator {
+    let e = Evaluator::new(task.clone(), o.stage, o.runner.clone()).with_fps(o.fps);
+    match &o.keep {
+        Some(k) => e.keeping(k.clone()),
+        None => e,
+    }
+}
+
 fn progress_bar(o: &SearchOptions, task: &Task) -> ProgressBar {
     if !o.progress {
         return ProgressBar::hidden();
     }
     let bar =
         ProgressBar::with_draw_target(Some(o.budget.nodes as u64), ProgressDrawTarget::stderr());
+    let bar = match &o.multi {
+        Some(m) => m.add(bar),
+        None => bar,
+    };
     if let Ok(style) = ProgressStyle::with_template(
         "{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} nodes · {msg}",
     ) {

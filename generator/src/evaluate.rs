@@ -2,6 +2,8 @@
 //! then the kinematic check, then the trajectory optimisation. Shared by `check` and the
 //! search.
 
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
@@ -60,6 +62,10 @@ pub struct Outcome {
     pub timing: Timing,
 }
 
+/// Outcomes of valid programs, by program text: what the dataset writes, kept so that a valid
+/// node's trajectory is not optimised twice.
+pub type Kept = Arc<Mutex<HashMap<String, Outcome>>>;
+
 /// Evaluates programs of one task up to a stage.
 pub struct Evaluator {
     task: Task,
@@ -69,6 +75,7 @@ pub struct Evaluator {
     model: Option<robots::Model>,
     ik: solver::ik::Settings,
     to: solver::to::Settings,
+    keep: Option<Kept>,
 }
 
 /// Stack of the in-process evaluation thread (the parser recurses with nesting).
@@ -87,7 +94,20 @@ impl Evaluator {
             model,
             ik: solver::ik::Settings::default(),
             to: solver::to::Settings::default(),
+            keep: None,
         }
+    }
+
+    /// Keeps the outcome of every valid program in `keep`.
+    pub fn keeping(mut self, keep: Kept) -> Self {
+        self.keep = Some(keep);
+        self
+    }
+
+    /// Resamples trajectories at `fps` (default [`solver::to::FPS`]).
+    pub fn with_fps(mut self, fps: f64) -> Self {
+        self.to.fps = fps;
+        self
     }
 
     /// The task.
@@ -130,7 +150,15 @@ impl Evaluator {
 
     /// Scores a program through every stage up to the evaluator's.
     pub fn evaluate(&self, src: &str) -> Outcome {
-        self.evaluate_run(|| self.run(src))
+        let o = self.evaluate_run(|| self.run(src));
+        if let Some(k) = &self.keep
+            && o.eval.band == crate::scoring::Band::Valid
+        {
+            k.lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .insert(src.to_string(), o.clone());
+        }
+        o
     }
 
     /// Scores the result of a program run (`run` is timed as the program stage).

@@ -98,6 +98,49 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run a sweep of searches over tasks, variations and seeds and write every distinct
+    /// valid trajectory to a dataset (LeRobot v3 layout).
+    Generate {
+        /// The sweep: [sweep] tasks, variations, seeds; [search] backend, budget, options;
+        /// [output] fps.
+        #[arg(long, value_name = "SWEEP.toml")]
+        config: PathBuf,
+        /// The dataset directory.
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Finish a sweep interrupted in --out.
+        #[arg(long)]
+        resume: bool,
+        /// Run shard I of N (default: from SLURM_ARRAY_TASK_ID / SLURM_ARRAY_TASK_COUNT).
+        #[arg(long, value_name = "I/N")]
+        shard: Option<String>,
+        /// Print one JSON summary on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Export a dataset's episodes for motion-tracking pipelines.
+    Export {
+        /// The dataset directory.
+        dir: PathBuf,
+        /// beyondmimic | mjlab | lafan-csv
+        #[arg(long, value_name = "FORMAT")]
+        format: String,
+        /// Where the files go.
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+    },
+    /// Counts, valid share and diversity of a dataset, per task.
+    Inspect {
+        /// The dataset directory.
+        dir: PathBuf,
+        /// Also draw SVG plots here: feet and hands of every episode per task, best score
+        /// against nodes per search.
+        #[arg(long, value_name = "OUT")]
+        plots: Option<PathBuf>,
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Robot model tools.
     Robot {
         #[command(subcommand)]
@@ -211,21 +254,15 @@ impl SearchArgs {
         if self.timeout.is_nan() || self.timeout <= 0.0 {
             return Err(bad("--timeout must be positive"));
         }
-        let retry = backends::http::RetrySettings {
-            max_retries: self.max_retries,
-            timeout: std::time::Duration::from_secs_f64(self.timeout.min(1e6)),
-            ..Default::default()
-        };
-        let backend_options = backends::Options {
-            retry,
-            base_url: self.base_url.clone(),
-            model: self.model.clone(),
-            embed_model: self.embed_model.clone(),
-            record_backend: self.record_backend.clone(),
-            library: Some(lib.clone()),
-            ..backends::Options::default()
-        }
-        .with_env_keys();
+        let backend_options = backend_options(
+            lib,
+            self.max_retries,
+            self.timeout,
+            &self.base_url,
+            &self.model,
+            &self.embed_model,
+            &self.record_backend,
+        );
         Ok(driver::SearchOptions {
             backend: self.backend.clone(),
             backend_options,
@@ -243,8 +280,38 @@ impl SearchArgs {
             resume,
             progress,
             runner: Runner::Sandbox(worker()?),
+            keep: None,
+            fps: solver::to::FPS,
+            multi: None,
         })
     }
+}
+
+/// The backend options of a search (`search` flags or a sweep's `[search]`): HTTP retries and
+/// timeout, endpoint and models, keys from the environment, scenes for the builtin backend.
+fn backend_options(
+    lib: &SceneLibrary,
+    max_retries: u32,
+    timeout_s: f64,
+    base_url: &Option<String>,
+    model: &Option<String>,
+    embed_model: &Option<String>,
+    record_backend: &Option<String>,
+) -> backends::Options {
+    backends::Options {
+        retry: backends::http::RetrySettings {
+            max_retries,
+            timeout: std::time::Duration::from_secs_f64(timeout_s.min(1e6)),
+            ..Default::default()
+        },
+        base_url: base_url.clone(),
+        model: model.clone(),
+        embed_model: embed_model.clone(),
+        record_backend: record_backend.clone(),
+        library: Some(lib.clone()),
+        ..backends::Options::default()
+    }
+    .with_env_keys()
 }
 
 impl From<StageArg> for Stage {
@@ -377,11 +444,92 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             tasks,
             json,
         } => cmd_ablate(&lib, &search, &tasks, json),
+        Command::Generate {
+            config,
+            out,
+            resume,
+            shard,
+            json,
+        } => cmd_generate(&cli.scenes, &config, out, resume, shard.as_deref(), json),
+        Command::Export { dir, format, out } => {
+            let f = datasets::export::Format::parse(&format).map_err(bad)?;
+            let files = datasets::export::export(&dir, f, &out).map_err(bad)?;
+            eprintln!("{} files written to {}", files.len(), out.display());
+            Ok(())
+        }
+        Command::Inspect { dir, plots, json } => cmd_inspect(&dir, plots.as_deref(), json),
         Command::Robot {
             command: RobotCommand::Fk { q, robot, json },
         } => cmd_robot_fk(&q, robot.as_deref(), json),
         Command::PlanWorker => unreachable!("handled before the library loads"),
     }
+}
+
+fn cmd_generate(
+    scene_dirs: &[PathBuf],
+    config_path: &Path,
+    out: PathBuf,
+    resume: bool,
+    shard: Option<&str>,
+    json: bool,
+) -> anyhow::Result<()> {
+    use generator::sweep::{self, config::Config, units::Shard};
+    let text = std::fs::read_to_string(config_path)
+        .map_err(|e| bad(format!("{}: {e}", config_path.display())))?;
+    let config = Config::parse(&text, config_path).map_err(bad)?;
+    let mut dirs = scene_dirs.to_vec();
+    dirs.extend(config.sweep.scenes.iter().cloned());
+    let lib = library(&dirs)?;
+    let shard = match shard {
+        Some(s) => Shard::parse(s).map_err(bad)?,
+        None => Shard::from_env(|k| std::env::var(k).ok())
+            .map_err(bad)?
+            .unwrap_or(Shard::ALL),
+    };
+    let s = &config.search;
+    let backend_options = backend_options(
+        &lib,
+        s.max_retries.unwrap_or(6),
+        s.timeout.unwrap_or(180.0),
+        &s.base_url,
+        &s.model,
+        &s.embed_model,
+        &s.record_backend,
+    );
+    let o = sweep::SweepOptions {
+        config,
+        config_text: text,
+        library: lib,
+        backend_options,
+        out,
+        resume,
+        shard,
+        progress: true,
+        runner: Runner::Sandbox(worker()?),
+    };
+    let r = sweep::run(&o).map_err(|e| match e {
+        DriverError::BadInput(m) => bad(m),
+        DriverError::Internal(m) => anyhow::anyhow!(m),
+    })?;
+    eprint!("{}", sweep::table(&r));
+    if json {
+        println!("{}", serde_json::to_string(&r)?);
+    }
+    Ok(())
+}
+
+fn cmd_inspect(dir: &Path, plots: Option<&Path>, json: bool) -> anyhow::Result<()> {
+    let r = generator::inspect::inspect(dir).map_err(bad)?;
+    if let Some(out) = plots {
+        let files = generator::plots::plots(dir, out).map_err(bad)?;
+        eprintln!("{} plots written to {}", files.len(), out.display());
+    }
+    if json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        print!("{}", generator::inspect::table(&r));
+    }
+    Ok(())
 }
 
 fn cmd_robot_fk(q_path: &Path, robot: Option<&Path>, json: bool) -> anyhow::Result<()> {

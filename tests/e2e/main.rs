@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 
 mod builtin;
+mod generate;
 mod ik;
 // The fault-injecting server of the backends' tests, here behind a whole search.
 #[path = "../../backends/tests/loopback/server.rs"]

@@ -40,6 +40,8 @@ pub struct Settings {
     pub w_goal: f64,
     /// The SQP.
     pub sqp: sqp::Settings,
+    /// Frame rate of the resampled trajectory, Hz.
+    pub fps: f64,
 }
 
 impl Default for Settings {
@@ -66,6 +68,7 @@ impl Default for Settings {
                 structured: true,
                 ..sqp::Settings::default()
             },
+            fps: FPS,
         }
     }
 }
@@ -247,7 +250,7 @@ pub fn optimize(
             worst.clone().unwrap_or_else(|| "no row identified".into())
         )
     };
-    let trajectory = trajectory::resample(&p, &out.state, FPS);
+    let trajectory = trajectory::resample(&p, &out.state, settings.fps);
     let solution = knot_solutions(&p, &out.state);
     Ok(Report {
         converged,

@@ -33,6 +33,10 @@ pub struct Frame {
     pub body_pos: Vec<[f64; 3]>,
     /// Orientation of every body, wxyz.
     pub body_quat_wxyz: Vec<[f64; 4]>,
+    /// Linear velocity of every body's origin, world axes, m/s.
+    pub body_lin_vel: Vec<[f64; 3]>,
+    /// Angular velocity of every body, world axes, rad/s.
+    pub body_ang_vel: Vec<[f64; 3]>,
     /// In contact: left foot, right foot, left palm, right palm.
     pub contact: [bool; 4],
     /// Total contact force on the robot per contact (same order), world, N.
@@ -81,6 +85,50 @@ fn slot_of_channel(name: &str) -> Option<usize> {
         .position(|c| *c == name)
 }
 
+/// The world velocity of every body (its origin's linear velocity and its angular velocity)
+/// for tangent velocity `v`: the sum of the joint Jacobian's columns along the body's support.
+fn body_velocities(
+    model: &robots::Model,
+    data: &robots::Data,
+    jac: &robots::jacobian::Jacobians,
+    v: &[f64],
+) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+    let nb = model.nbodies();
+    // Spatial velocity at the world origin, accumulated from the root outwards: a body's is
+    // its parent's plus its own joint's column.
+    let col = |k: usize| {
+        let c = jac.world.column(k);
+        (
+            Vec3::new(c[0], c[1], c[2]) * v[k],
+            Vec3::new(c[3], c[4], c[5]) * v[k],
+        )
+    };
+    let mut spatial = vec![(Vec3::zeros(), Vec3::zeros()); nb];
+    let base = robots::model::BASE_BODY;
+    for k in 0..robots::model::BASE_NV {
+        let (l, a) = col(k);
+        spatial[base].0 += l;
+        spatial[base].1 += a;
+    }
+    for b in 0..nb {
+        if b == base {
+            continue;
+        }
+        // Bodies come after their parents (body b is moved by tangent column BASE_NV + b - 1).
+        let (l, a) = col(robots::model::BASE_NV + b - 1);
+        let (pl, pa) = spatial[model.body_parent[b]];
+        spatial[b] = (pl + l, pa + a);
+    }
+    spatial
+        .iter()
+        .zip(&data.body_pose)
+        .map(|((l, a), pose)| {
+            let lin = l + a.cross(&pose.trans);
+            ([lin.x, lin.y, lin.z], [a.x, a.y, a.z])
+        })
+        .unzip()
+}
+
 /// Resamples the TO solution `st` of `p` at `fps`.
 pub fn resample(p: &Problem, st: &State, fps: f64) -> Trajectory {
     let model = p.kin.model;
@@ -99,6 +147,7 @@ pub fn resample(p: &Problem, st: &State, fps: f64) -> Trajectory {
     let end = times[nk - 1];
     let frames_n = (end * fps + 1e-9).floor() as usize + 1;
     let mut data = robots::Data::new(model);
+    let mut jac = robots::jacobian::Jacobians::new(model);
     let mut frames = Vec::with_capacity(frames_n);
     let mut q = vec![0.0; model.nq];
     let mut tan = vec![0.0; model.nv];
@@ -117,6 +166,8 @@ pub fn resample(p: &Problem, st: &State, fps: f64) -> Trajectory {
         robots::config::integrate(model, &st.kin.q[k], &tan, &mut q);
         let v: Vec<f64> = (0..model.nv).map(|j| v0[j] + a0[j] * tau).collect();
         robots::forward_kinematics(model, &mut data, &q);
+        robots::jacobian::compute_joint_jacobians(model, &data, &mut jac);
+        let (body_lin_vel, body_ang_vel) = body_velocities(model, &data, &jac, &v);
         let base = data.body_pose[robots::model::BASE_BODY];
         let lin = base.rot * Vec3::new(v[0], v[1], v[2]);
         let ang = base.rot * Vec3::new(v[3], v[4], v[5]);
@@ -171,6 +222,8 @@ pub fn resample(p: &Problem, st: &State, fps: f64) -> Trajectory {
                 .map(|b| [b.trans.x, b.trans.y, b.trans.z])
                 .collect(),
             body_quat_wxyz: data.body_pose.iter().map(quat).collect(),
+            body_lin_vel,
+            body_ang_vel,
             contact,
             contact_force,
             object_pos,
@@ -193,5 +246,65 @@ pub fn resample(p: &Problem, st: &State, fps: f64) -> Trajectory {
             .collect(),
         durations: st.t.clone(),
         frames,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn body_velocities_are_the_derivative_of_the_body_poses() {
+        let model = robots::g1::model();
+        let mut q = robots::config::neutral(&model);
+        let mut v = vec![0.0; model.nv];
+        // A fixed, irregular state (no randomness needed: every coordinate moves).
+        for (i, x) in v.iter_mut().enumerate() {
+            *x = 0.3 * ((i as f64) * 1.7).sin();
+        }
+        for j in 0..model.njoints() {
+            q[7 + j] = 0.2 * ((j as f64) * 0.9).cos();
+        }
+        let (qw, qx, qy, qz) = (0.9f64, 0.1, -0.2, 0.3);
+        let n = (qw * qw + qx * qx + qy * qy + qz * qz).sqrt();
+        q[3..7].copy_from_slice(&[qw / n, qx / n, qy / n, qz / n]);
+        let mut data = robots::Data::new(&model);
+        let mut jac = robots::jacobian::Jacobians::new(&model);
+        robots::forward_kinematics(&model, &mut data, &q);
+        robots::jacobian::compute_joint_jacobians(&model, &data, &mut jac);
+        let (lin, ang) = body_velocities(&model, &data, &jac, &v);
+        let eps = 1e-6;
+        let pose = |s: f64| {
+            let dv: Vec<f64> = v.iter().map(|x| s * eps * x).collect();
+            let mut qs = vec![0.0; model.nq];
+            robots::config::integrate(&model, &q, &dv, &mut qs);
+            let mut d = robots::Data::new(&model);
+            robots::forward_kinematics(&model, &mut d, &qs);
+            d.body_pose
+        };
+        let (p, m) = (pose(1.0), pose(-1.0));
+        for b in 0..model.nbodies() {
+            let fd = (p[b].trans - m[b].trans) / (2.0 * eps);
+            let l = Vec3::new(lin[b][0], lin[b][1], lin[b][2]);
+            assert!(
+                (fd - l).norm() < 1e-6,
+                "body {b} ({}): linear {fd:?} vs {l:?}",
+                model.body_name[b]
+            );
+            // The skew part of R₊ R₋ᵀ = exp(2ε [ω]×) is sin(2ε|ω|) ω/|ω| (acos of the trace
+            // would lose half the digits at this angle).
+            let r = p[b].rot * m[b].rot.transpose();
+            let w = Vec3::new(
+                r[(2, 1)] - r[(1, 2)],
+                r[(0, 2)] - r[(2, 0)],
+                r[(1, 0)] - r[(0, 1)],
+            ) / (4.0 * eps);
+            let a = Vec3::new(ang[b][0], ang[b][1], ang[b][2]);
+            assert!(
+                (w - a).norm() < 1e-6,
+                "body {b} ({}): angular {w:?} vs {a:?}",
+                model.body_name[b]
+            );
+        }
     }
 }

@@ -249,8 +249,62 @@ fn reevaluate(t: &Task, plan: &ContactPlan, model: &robots::Model, r: &Report) {
         worst_slip < 0.01,
         "a contact moved {worst_slip} m during its phase"
     );
+    // Body velocities: the frame's configuration moved along its own velocity by ±ε, through
+    // forward kinematics alone (no Jacobian), differenced.
+    assert_eq!(
+        tr.body_names.len(),
+        30,
+        "the pelvis and the 29 joints' links"
+    );
+    let mut worst_vel = 0.0f64;
+    let (mut dp, mut dm) = (robots::Data::new(model), robots::Data::new(model));
+    let eps = 1e-6;
+    for f in &tr.frames {
+        let q = frame_q(model, r, f);
+        let quat = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            f.root_quat_wxyz[0],
+            f.root_quat_wxyz[1],
+            f.root_quat_wxyz[2],
+            f.root_quat_wxyz[3],
+        ));
+        // The tangent: base twist in the base frame, then the joints.
+        let lin = quat.inverse() * v3(f.root_lin_vel);
+        let ang = quat.inverse() * v3(f.root_ang_vel);
+        let mut v = vec![0.0; model.nv];
+        v[..3].copy_from_slice(&[lin.x, lin.y, lin.z]);
+        v[3..6].copy_from_slice(&[ang.x, ang.y, ang.z]);
+        for (name, x) in tr.joint_names.iter().zip(&f.joint_vel) {
+            v[model.idx_v(model.joint_id(name).expect("joint"))] = *x;
+        }
+        let step = |sign: f64, data: &mut robots::Data| {
+            let dv: Vec<f64> = v.iter().map(|x| sign * eps * x).collect();
+            let mut qs = vec![0.0; model.nq];
+            robots::config::integrate(model, &q, &dv, &mut qs);
+            robots::forward_kinematics(model, data, &qs);
+        };
+        step(1.0, &mut dp);
+        step(-1.0, &mut dm);
+        for i in 0..tr.body_names.len() {
+            let (p, m) = (&dp.body_pose[i], &dm.body_pose[i]);
+            let fd = (p.trans - m.trans) / (2.0 * eps);
+            worst_vel = worst_vel.max((fd - v3(f.body_lin_vel[i])).norm());
+            // The skew part of R₊ R₋ᵀ = exp(2ε [ω]×) is sin(2ε|ω|) ω/|ω| (acos of the trace
+            // would lose half the digits at this angle).
+            let r = p.rot * m.rot.transpose();
+            let omega = Vec3::new(
+                r[(2, 1)] - r[(1, 2)],
+                r[(0, 2)] - r[(2, 0)],
+                r[(1, 0)] - r[(0, 1)],
+            ) / (4.0 * eps);
+            worst_vel = worst_vel.max((omega - v3(f.body_ang_vel[i])).norm());
+        }
+    }
+    assert!(
+        worst_vel < 1e-5,
+        "a body's velocity is {worst_vel} off the derivative of its pose"
+    );
     eprintln!(
-        "re-evaluated: momentum within {worst_momentum:.2e} m/s, contacts within {worst_slip:.4} m"
+        "re-evaluated: momentum within {worst_momentum:.2e} m/s, contacts within {worst_slip:.4} m, body velocities within {worst_vel:.4}"
     );
 }
 

@@ -1,0 +1,614 @@
+//! The dataset directory in the LeRobot v3.0 layout, built from per-unit staging files.
+//!
+//! A sweep unit (task, variation, seed) writes its episodes once, when its search is done, to
+//! `units/<unit>/frames.parquet` and then `units/<unit>/unit.json` (the marker that the unit is
+//! finished). [`finalize`] rebuilds the LeRobot files from every finished unit, in unit order:
+//! `data/chunk-CCC/file-FFF.parquet`, `meta/episodes/chunk-000/file-000.parquet`,
+//! `meta/tasks.parquet`, `meta/info.json`, `meta/stats.json`, the robot sidecar
+//! `meta/robot.json` and `meta/manifest.json`. Episode and frame indices are therefore
+//! contiguous and depend only on the set of finished units: shards that write into one
+//! directory (each finalizing under a lock when it ends) and a resumed sweep give the same
+//! files as one uninterrupted run.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use arrow_array::cast::AsArray;
+use arrow_array::types::Int64Type;
+use arrow_array::{ArrayRef, Int64Array, RecordBatch, StringArray};
+use arrow_schema::{DataType, Field, Schema};
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+
+use solver::to::Trajectory;
+
+use crate::episodes::{self, EpisodeMeta, Placement};
+use crate::frames;
+use crate::io::{Lock, ParquetOut, read_parquet, write_atomic, write_parquet};
+
+/// Version of the dataset layout and writer, recorded per episode and in the manifest.
+pub const DATASET_VERSION: &str = concat!("motiondisco-dataset/", env!("CARGO_PKG_VERSION"));
+
+/// LeRobot's files per chunk directory.
+pub const CHUNK_SIZE: usize = 1000;
+
+/// A data file is closed after the episode that takes it past this many frames (about
+/// 100 MB, LeRobot's default file size, at roughly 1 kB per compressed frame).
+pub const FRAMES_PER_FILE: usize = 100_000;
+
+/// The robot sidecar (`meta/robot.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RobotInfo {
+    /// Model id.
+    pub model_id: String,
+    /// SHA-256 of the model files (URDF, then the side file).
+    pub model_sha256: String,
+    /// Joint names, in the order of `joint_pos` and `joint_vel`.
+    pub joint_names: Vec<String>,
+    /// Body names, in the order of the `body_*` columns.
+    pub body_names: Vec<String>,
+    /// Per joint (same order), the body it moves.
+    pub joint_child_body: Vec<String>,
+    /// Per joint, the lower position limit, rad.
+    pub joint_lower: Vec<f64>,
+    /// Per joint, the upper position limit, rad.
+    pub joint_upper: Vec<f64>,
+    /// Per joint, the velocity limit, rad/s.
+    pub joint_velocity_limit: Vec<f64>,
+    /// Quaternion component order of every quaternion column.
+    pub quaternion_order: String,
+    /// Gravity, world, m/s².
+    pub gravity: [f64; 3],
+    /// Frames per second.
+    pub fps: f64,
+}
+
+/// One finished unit's marker (`units/<unit>/unit.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct UnitRecord {
+    /// The unit's index in the sweep.
+    pub unit: u64,
+    /// Task id.
+    pub task_id: String,
+    /// Seed.
+    pub seed: u64,
+    /// The search id.
+    pub search_id: String,
+    /// The robot the frames are of.
+    pub robot: RobotInfo,
+    /// Its episodes, in the order of their frames in `frames.parquet`.
+    pub episodes: Vec<EpisodeMeta>,
+    /// Frames per episode.
+    pub lengths: Vec<usize>,
+    /// Search wall time, s.
+    pub search_s: f64,
+    /// Nodes of the search.
+    pub nodes: u64,
+    /// Valid nodes of the search.
+    pub valid_nodes: u64,
+}
+
+/// The staging directory of unit `unit`.
+pub fn unit_dir(dir: &Path, unit: u64) -> PathBuf {
+    dir.join("units").join(format!("u{unit:06}"))
+}
+
+/// Whether unit `unit` has been written.
+pub fn unit_done(dir: &Path, unit: u64) -> bool {
+    unit_dir(dir, unit).join("unit.json").exists()
+}
+
+/// Writes a finished unit: its frames, then its marker (so that a kill in between leaves the
+/// unit unfinished, never half-recorded).
+pub fn write_unit(
+    dir: &Path,
+    mut record: UnitRecord,
+    trajectories: &[&Trajectory],
+) -> Result<(), String> {
+    if record.episodes.len() != trajectories.len() {
+        return Err(format!(
+            "unit {}: {} episodes and {} trajectories",
+            record.unit,
+            record.episodes.len(),
+            trajectories.len()
+        ));
+    }
+    let ud = unit_dir(dir, record.unit);
+    let (nj, nb) = (
+        record.robot.joint_names.len(),
+        record.robot.body_names.len(),
+    );
+    let mut batches = Vec::with_capacity(trajectories.len());
+    for (k, tr) in trajectories.iter().enumerate() {
+        if tr.joint_names != record.robot.joint_names || tr.body_names != record.robot.body_names {
+            return Err(format!(
+                "unit {}: episode {k} names other joints or bodies than the robot sidecar",
+                record.unit
+            ));
+        }
+        batches.push(frames::batch(tr, k as i64, 0, 0)?);
+    }
+    record.lengths = trajectories.iter().map(|t| t.frames.len()).collect();
+    write_parquet(&ud.join("frames.parquet"), frames::schema(nj, nb), &batches)?;
+    let text = serde_json::to_string_pretty(&record).map_err(|e| e.to_string())?;
+    write_atomic(&ud.join("unit.json"), text.as_bytes())
+}
+
+/// Every finished unit under `dir`, in unit order.
+pub fn read_units(dir: &Path) -> Result<Vec<UnitRecord>, String> {
+    let root = dir.join("units");
+    let mut out = Vec::new();
+    let entries = match std::fs::read_dir(&root) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(out),
+        Err(e) => return Err(format!("{}: {e}", root.display())),
+    };
+    for e in entries {
+        let e = e.map_err(|e| format!("{}: {e}", root.display()))?;
+        let marker = e.path().join("unit.json");
+        if !marker.exists() {
+            continue; // a unit still running, or killed before its marker
+        }
+        let text =
+            std::fs::read_to_string(&marker).map_err(|e| format!("{}: {e}", marker.display()))?;
+        let r: UnitRecord =
+            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", marker.display()))?;
+        out.push(r);
+    }
+    out.sort_by_key(|r| r.unit);
+    Ok(out)
+}
+
+/// Running element-wise statistics of one feature.
+#[derive(Clone, Debug, Default)]
+struct Stat {
+    count: u64,
+    sum: Vec<f64>,
+    sumsq: Vec<f64>,
+    min: Vec<f64>,
+    max: Vec<f64>,
+    shape: Vec<usize>,
+}
+
+impl Stat {
+    fn add(&mut self, values: &[f64], width: usize) {
+        if self.sum.is_empty() {
+            self.sum = vec![0.0; width];
+            self.sumsq = vec![0.0; width];
+            self.min = vec![f64::INFINITY; width];
+            self.max = vec![f64::NEG_INFINITY; width];
+        }
+        for row in values.chunks_exact(width) {
+            for (j, &x) in row.iter().enumerate() {
+                self.sum[j] += x;
+                self.sumsq[j] += x * x;
+                self.min[j] = self.min[j].min(x);
+                self.max[j] = self.max[j].max(x);
+            }
+            self.count += 1;
+        }
+    }
+
+    fn json(&self) -> Value {
+        let n = self.count.max(1) as f64;
+        let mean: Vec<f64> = self.sum.iter().map(|s| s / n).collect();
+        let std: Vec<f64> = self
+            .sumsq
+            .iter()
+            .zip(&mean)
+            .map(|(q, m)| (q / n - m * m).max(0.0).sqrt())
+            .collect();
+        let shape = |v: &[f64]| reshape(v, &self.shape);
+        json!({
+            "min": shape(&self.min),
+            "max": shape(&self.max),
+            "mean": shape(&mean),
+            "std": shape(&std),
+            "count": [self.count],
+        })
+    }
+}
+
+/// `v` as nested JSON arrays of `shape` (`[]` or `[1]` for scalars give a one-element list).
+fn reshape(v: &[f64], shape: &[usize]) -> Value {
+    match shape {
+        [] | [_] => json!(v),
+        [_, inner @ ..] => {
+            let step: usize = inner.iter().product();
+            Value::Array(v.chunks(step.max(1)).map(|c| reshape(c, inner)).collect())
+        }
+    }
+}
+
+/// The features whose statistics `meta/stats.json` holds, with their shapes.
+fn stat_features(nj: usize, nb: usize) -> Vec<(&'static str, Vec<usize>)> {
+    vec![
+        ("timestamp", vec![1]),
+        ("frame_index", vec![1]),
+        ("episode_index", vec![1]),
+        ("index", vec![1]),
+        ("task_index", vec![1]),
+        ("root_pos_w", vec![3]),
+        ("root_quat_w", vec![4]),
+        ("joint_pos", vec![nj]),
+        ("joint_vel", vec![nj]),
+        ("root_lin_vel_w", vec![3]),
+        ("root_ang_vel_w", vec![3]),
+        ("body_pos_w", vec![nb, 3]),
+        ("body_quat_w", vec![nb, 4]),
+        ("body_lin_vel_w", vec![nb, 3]),
+        ("body_ang_vel_w", vec![nb, 3]),
+        ("contact_force_w", vec![4, 3]),
+        ("mode_index", vec![1]),
+    ]
+}
+
+/// What [`finalize`] wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Totals {
+    /// Finished units.
+    pub units: usize,
+    /// Episodes.
+    pub episodes: usize,
+    /// Frames.
+    pub frames: usize,
+    /// Tasks (distinct task strings).
+    pub tasks: usize,
+}
+
+/// The sweep-level facts the manifest records besides the finished units.
+#[derive(Clone, Debug)]
+pub struct SweepInfo {
+    /// The sweep configuration, as given.
+    pub config: String,
+    /// Units in the whole sweep (all shards).
+    pub units_total: usize,
+    /// Versions (`motiondisco`, `solver`, ...).
+    pub versions: BTreeMap<String, String>,
+}
+
+fn data_path(dir: &Path, file: usize) -> (PathBuf, i64, i64) {
+    let (c, f) = (file / CHUNK_SIZE, file % CHUNK_SIZE);
+    (
+        dir.join(format!("data/chunk-{c:03}/file-{f:03}.parquet")),
+        c as i64,
+        f as i64,
+    )
+}
+
+/// Rebuilds the LeRobot files of `dir` from its finished units (under `meta/.lock`).
+pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
+    let _lock = Lock::acquire(&dir.join("meta").join(".lock"))?;
+    let units = read_units(dir)?;
+    let robot = units.first().map(|u| u.robot.clone());
+    if let Some(r) = &robot
+        && let Some(u) = units.iter().find(|u| u.robot != *r)
+    {
+        return Err(format!(
+            "unit {} ({}) was written for another robot or frame rate than unit {}",
+            u.unit, u.task_id, units[0].unit
+        ));
+    }
+    let (nj, nb) = robot
+        .as_ref()
+        .map_or((0, 0), |r| (r.joint_names.len(), r.body_names.len()));
+    let mut tasks: Vec<String> = Vec::new();
+    let mut placed: Vec<(EpisodeMeta, Placement)> = Vec::new();
+    let mut stats: Vec<(&str, Vec<usize>, Stat)> = stat_features(nj, nb)
+        .into_iter()
+        .map(|(n, s)| {
+            (
+                n,
+                s.clone(),
+                Stat {
+                    shape: s,
+                    ..Stat::default()
+                },
+            )
+        })
+        .collect();
+    let mut contact_stat = Stat {
+        shape: vec![4],
+        ..Stat::default()
+    };
+    let mut written: Vec<PathBuf> = Vec::new();
+    let mut file = 0usize;
+    let mut out: Option<ParquetOut> = None;
+    let mut total_frames = 0i64;
+    for u in &units {
+        let batches = read_parquet(&unit_dir(dir, u.unit).join("frames.parquet"))?;
+        // The global index of each of the unit's episodes, in order.
+        let first_episode = placed.len() as i64;
+        let mut from = Vec::with_capacity(u.episodes.len());
+        for (k, m) in u.episodes.iter().enumerate() {
+            let task_index = match tasks.iter().position(|t| *t == m.task) {
+                Some(i) => i,
+                None => {
+                    tasks.push(m.task.clone());
+                    tasks.len() - 1
+                }
+            } as i64;
+            if out.as_ref().is_some_and(|o| o.rows() >= FRAMES_PER_FILE) {
+                if let Some(o) = out.take() {
+                    o.finish()?;
+                }
+                file += 1;
+            }
+            let (path, chunk_index, file_index) = data_path(dir, file);
+            if out.is_none() {
+                out = Some(ParquetOut::create(&path, frames::schema(nj, nb))?);
+                written.push(path);
+            }
+            let length = u.lengths.get(k).copied().unwrap_or(0) as i64;
+            from.push(total_frames);
+            placed.push((
+                m.clone(),
+                Placement {
+                    episode_index: first_episode + k as i64,
+                    task_index,
+                    length,
+                    chunk_index,
+                    file_index,
+                    from_index: total_frames,
+                },
+            ));
+            total_frames += length;
+            // The episode's rows, from whichever batches hold them.
+            let mut seen = 0i64;
+            for b in &batches {
+                let local = b
+                    .column_by_name("episode_index")
+                    .and_then(|c| c.as_primitive_opt::<Int64Type>())
+                    .ok_or_else(|| format!("unit {}: frames without episode_index", u.unit))?;
+                let rows: Vec<usize> = (0..b.num_rows())
+                    .filter(|&i| local.value(i) == k as i64)
+                    .collect();
+                let (Some(&lo), Some(&hi)) = (rows.first(), rows.last()) else {
+                    continue;
+                };
+                let part = b.slice(lo, hi + 1 - lo);
+                let fi = part
+                    .column_by_name("frame_index")
+                    .and_then(|c| c.as_primitive_opt::<Int64Type>())
+                    .ok_or_else(|| format!("unit {}: frames without frame_index", u.unit))?
+                    .clone();
+                let ep = placed[placed.len() - 1].1;
+                let part = reindex(&part, ep.episode_index, ep.task_index, ep.from_index, &fi)?;
+                for (name, _, st) in stats.iter_mut() {
+                    let (v, w) = frames::f64_column(&part, name)?;
+                    st.add(&v, w);
+                }
+                let c = frames::contact_column(&part)?;
+                let flat: Vec<f64> = c
+                    .iter()
+                    .flatten()
+                    .map(|&x| f64::from(u8::from(x)))
+                    .collect();
+                contact_stat.add(&flat, 4);
+                seen += part.num_rows() as i64;
+                if let Some(o) = out.as_mut() {
+                    o.write(&part)?;
+                }
+            }
+            if seen != length {
+                return Err(format!(
+                    "unit {} ({}): episode {k} has {seen} frames, its marker says {length}",
+                    u.unit, u.task_id
+                ));
+            }
+        }
+    }
+    if let Some(o) = out.take() {
+        o.finish()?;
+    }
+    remove_stale_data(dir, &written)?;
+    let meta = dir.join("meta");
+    write_parquet(
+        &meta.join("episodes/chunk-000/file-000.parquet"),
+        episodes::schema(),
+        &[episodes::batch(&placed)?],
+    )?;
+    let tasks_schema = Arc::new(Schema::new(vec![
+        Field::new("task_index", DataType::Int64, false),
+        Field::new("task", DataType::Utf8, false),
+    ]));
+    let tb = RecordBatch::try_new(
+        tasks_schema.clone(),
+        vec![
+            Arc::new(Int64Array::from_iter_values(0..tasks.len() as i64)) as ArrayRef,
+            Arc::new(StringArray::from_iter_values(tasks.iter())) as ArrayRef,
+        ],
+    )
+    .map_err(|e| e.to_string())?;
+    write_parquet(&meta.join("tasks.parquet"), tasks_schema, &[tb])?;
+    let fps = robot.as_ref().map_or(solver::to::FPS, |r| r.fps);
+    let features = robot.as_ref().map_or(json!({}), |r| {
+        frames::features(&r.joint_names, &r.body_names)
+    });
+    let info = json!({
+        "codebase_version": "v3.0",
+        "robot_type": "unitree_g1",
+        "total_episodes": placed.len(),
+        "total_frames": total_frames,
+        "total_tasks": tasks.len(),
+        "chunks_size": CHUNK_SIZE,
+        "data_files_size_in_mb": 100,
+        "video_files_size_in_mb": 0,
+        "fps": fps,
+        "splits": {"train": format!("0:{}", placed.len())},
+        "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+        "video_path": null,
+        "features": features,
+    });
+    let mut stats_json = serde_json::Map::new();
+    for (name, _, st) in &stats {
+        if st.count > 0 {
+            stats_json.insert((*name).to_string(), st.json());
+        }
+    }
+    if contact_stat.count > 0 {
+        stats_json.insert("contact".into(), contact_stat.json());
+    }
+    let manifest = json!({
+        "dataset_version": DATASET_VERSION,
+        "versions": sweep.versions,
+        "config": sweep.config,
+        "units_total": sweep.units_total,
+        "units_finished": units.len(),
+        "units": units.iter().map(|u| json!({
+            "unit": u.unit, "task": u.task_id, "seed": u.seed, "search_id": u.search_id,
+            "episodes": u.episodes.len(), "nodes": u.nodes, "valid_nodes": u.valid_nodes,
+            "search_s": u.search_s,
+        })).collect::<Vec<_>>(),
+    });
+    let pretty = |v: &Value| serde_json::to_string_pretty(v).map_err(|e| e.to_string());
+    write_atomic(&meta.join("info.json"), pretty(&info)?.as_bytes())?;
+    write_atomic(
+        &meta.join("stats.json"),
+        pretty(&Value::Object(stats_json))?.as_bytes(),
+    )?;
+    if let Some(r) = &robot {
+        let v = serde_json::to_value(r).map_err(|e| e.to_string())?;
+        write_atomic(&meta.join("robot.json"), pretty(&v)?.as_bytes())?;
+    }
+    write_atomic(&meta.join("manifest.json"), pretty(&manifest)?.as_bytes())?;
+    Ok(Totals {
+        units: units.len(),
+        episodes: placed.len(),
+        frames: total_frames as usize,
+        tasks: tasks.len(),
+    })
+}
+
+fn reindex(
+    b: &RecordBatch,
+    episode_index: i64,
+    task_index: i64,
+    from_index: i64,
+    frame_index: &arrow_array::PrimitiveArray<Int64Type>,
+) -> Result<RecordBatch, String> {
+    let index: ArrayRef = Arc::new(Int64Array::from_iter_values(
+        frame_index.values().iter().map(|f| from_index + f),
+    ));
+    let n = b.num_rows();
+    let schema = b.schema();
+    let mut cols = b.columns().to_vec();
+    for (name, a) in [
+        (
+            "episode_index",
+            Arc::new(Int64Array::from(vec![episode_index; n])) as ArrayRef,
+        ),
+        (
+            "task_index",
+            Arc::new(Int64Array::from(vec![task_index; n])) as ArrayRef,
+        ),
+        ("index", index),
+    ] {
+        let i = schema
+            .index_of(name)
+            .map_err(|_| format!("the frame table has no column {name}"))?;
+        cols[i] = a;
+    }
+    RecordBatch::try_new(schema.clone(), cols).map_err(|e| e.to_string())
+}
+
+/// Removes data files a previous finalize wrote that this one did not (there are never fewer
+/// units, but the packing into files can change).
+fn remove_stale_data(dir: &Path, keep: &[PathBuf]) -> Result<(), String> {
+    let data = dir.join("data");
+    let Ok(chunks) = std::fs::read_dir(&data) else {
+        return Ok(());
+    };
+    for c in chunks.flatten() {
+        let Ok(files) = std::fs::read_dir(c.path()) else {
+            continue;
+        };
+        for f in files.flatten() {
+            let p = f.path();
+            if p.extension().is_some_and(|e| e == "parquet") && !keep.contains(&p) {
+                std::fs::remove_file(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A finalized dataset, read back.
+pub struct Dataset {
+    /// The directory.
+    pub dir: PathBuf,
+    /// `meta/info.json`.
+    pub info: Value,
+    /// `meta/robot.json` (absent when the dataset has no episode).
+    pub robot: Option<RobotInfo>,
+    /// Every episode, by episode index.
+    pub episodes: Vec<(EpisodeMeta, Placement)>,
+}
+
+impl Dataset {
+    /// Opens the dataset at `dir`.
+    pub fn open(dir: &Path) -> Result<Dataset, String> {
+        let meta = dir.join("meta");
+        let read =
+            |p: &Path| std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()));
+        let info_path = meta.join("info.json");
+        let info: Value = serde_json::from_str(&read(&info_path)?)
+            .map_err(|e| format!("{}: {e}", info_path.display()))?;
+        let robot_path = meta.join("robot.json");
+        let robot = if robot_path.exists() {
+            Some(
+                serde_json::from_str(&read(&robot_path)?)
+                    .map_err(|e| format!("{}: {e}", robot_path.display()))?,
+            )
+        } else {
+            None
+        };
+        let mut episodes = Vec::new();
+        for b in read_parquet(&meta.join("episodes/chunk-000/file-000.parquet"))? {
+            episodes.extend(episodes::rows(&b)?);
+        }
+        episodes.sort_by_key(|(_, p)| p.episode_index);
+        Ok(Dataset {
+            dir: dir.to_path_buf(),
+            info,
+            robot,
+            episodes,
+        })
+    }
+
+    /// The frames of episode `e` (an index into [`Dataset::episodes`]), as record batches.
+    pub fn frames(&self, e: usize) -> Result<Vec<RecordBatch>, String> {
+        let (_, p) = self
+            .episodes
+            .get(e)
+            .ok_or_else(|| format!("no episode {e}"))?;
+        let path = self.dir.join(format!(
+            "data/chunk-{:03}/file-{:03}.parquet",
+            p.chunk_index, p.file_index
+        ));
+        let mut out = Vec::new();
+        for b in read_parquet(&path)? {
+            let ep = b
+                .column_by_name("episode_index")
+                .and_then(|c| c.as_primitive_opt::<Int64Type>())
+                .ok_or_else(|| format!("{}: no episode_index", path.display()))?;
+            let rows: Vec<usize> = (0..b.num_rows())
+                .filter(|&i| ep.value(i) == p.episode_index)
+                .collect();
+            if let (Some(&lo), Some(&hi)) = (rows.first(), rows.last()) {
+                out.push(b.slice(lo, hi + 1 - lo));
+            }
+        }
+        let n: usize = out.iter().map(|b| b.num_rows()).sum();
+        if n as i64 != p.length {
+            return Err(format!(
+                "{}: episode {} has {n} frames, meta/episodes says {}",
+                path.display(),
+                p.episode_index,
+                p.length
+            ));
+        }
+        Ok(out)
+    }
+}
