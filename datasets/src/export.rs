@@ -49,7 +49,7 @@ struct Frames {
     objects: [Vec<Vec<f64>>; 2],
 }
 
-fn gather(batches: &[RecordBatch]) -> Result<Frames, String> {
+fn gather(batches: &[RecordBatch], robot: &RobotInfo) -> Result<Frames, String> {
     let cat = |name: &str| -> Result<Vec<f64>, String> {
         let mut v = Vec::new();
         for b in batches {
@@ -64,8 +64,9 @@ fn gather(batches: &[RecordBatch]) -> Result<Frames, String> {
         }
         Ok(v)
     };
-    Ok(Frames {
-        n: batches.iter().map(|b| b.num_rows()).sum(),
+    let n: usize = batches.iter().map(|b| b.num_rows()).sum();
+    let f = Frames {
+        n,
         root_pos: cat("root_pos_w")?,
         root_quat: cat("root_quat_w")?,
         joint_pos: cat("joint_pos")?,
@@ -77,7 +78,26 @@ fn gather(batches: &[RecordBatch]) -> Result<Frames, String> {
             cat("body_ang_vel_w")?,
         ],
         objects: [objs("object_pos_w")?, objs("object_quat_w")?],
-    })
+    };
+    // The widths the writers index by: a file that disagrees is refused, not read past.
+    let (nj, nb) = (robot.joint_names.len(), robot.body_names.len());
+    for (name, len, width) in [
+        ("root_pos_w", f.root_pos.len(), 3),
+        ("root_quat_w", f.root_quat.len(), 4),
+        ("joint_pos", f.joint_pos.len(), nj),
+        ("joint_vel", f.joint_vel.len(), nj),
+        ("body_pos_w", f.body[0].len(), 3 * nb),
+        ("body_quat_w", f.body[1].len(), 4 * nb),
+        ("body_lin_vel_w", f.body[2].len(), 3 * nb),
+        ("body_ang_vel_w", f.body[3].len(), 3 * nb),
+    ] {
+        if len != n * width {
+            return Err(format!(
+                "{name} holds {len} values for {n} frames, not {width} per frame (meta/robot.json)"
+            ));
+        }
+    }
+    Ok(f)
 }
 
 /// Rows of `v` (width `w`) with their columns picked in `order` groups of `k` values.
@@ -189,7 +209,7 @@ pub fn export(dir: &Path, format: Format, out: &Path) -> Result<Vec<PathBuf>, St
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let mut files = Vec::new();
     for (e, (m, p)) in ds.episodes.iter().enumerate() {
-        let f = gather(&ds.frames(e)?)?;
+        let f = gather(&ds.frames(e)?, &robot)?;
         let stem = format!(
             "{:06}_{}_{}_{}",
             p.episode_index, m.scene, m.variation, m.goal

@@ -228,6 +228,13 @@ pub fn plots(dir: &Path, out: &Path) -> Result<Vec<PathBuf>, String> {
                     t.extend(datasets::frames::f64_column(b, "timestamp")?.0);
                 }
                 let nb = robot.body_names.len();
+                if pos.len() != t.len() * nb * 3 {
+                    return Err(format!(
+                        "episode {e}: body_pos_w holds {} values for {} frames of {nb} bodies",
+                        pos.len(),
+                        t.len()
+                    ));
+                }
                 for (k, (_, _, colour)) in EFFECTORS.iter().enumerate() {
                     let Some(b) = bodies[k] else { continue };
                     for (axis, panel) in panels.iter_mut().enumerate() {
