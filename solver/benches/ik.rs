@@ -10,6 +10,8 @@ use solver::ik::{Settings, check};
 
 /// (task, fixture) pairs: the reference plans and the intent-skipping ones.
 const PLANS: &[(&str, &str)] = &[
+    ("banana/default/grasp_banana", "banana.py"),
+    ("banana/default/grasp_banana", "banana_from_table.py"),
     (
         "parkour_pick_place_2/default/place_box_on_table",
         "parkour_pick_place_2.py",

@@ -207,6 +207,51 @@ fn steps_from_a_flat_footed_stance_are_feasible() {
     feasible_outcome(id, &plan, r);
 }
 
+/// The box set on the table, a palm-assisted climb onto the table and another onto the box,
+/// then the two-palm grasp of the banana and its lift off the shelf.
+#[test]
+fn banana_reference_plan_is_feasible() {
+    let id = "banana/default/grasp_banana";
+    let r = feasible(id, "banana.py");
+    let t = task(id);
+    let b = t
+        .scene
+        .objects
+        .iter()
+        .find(|o| o.name == "box")
+        .expect("box");
+    let table = t
+        .scene
+        .objects
+        .iter()
+        .find(|o| o.name == "table")
+        .expect("table");
+    // The box ends on the table top (0.725 + half height + 5 mm), the robot standing on it.
+    let last = r.knots.last().expect("knots");
+    let (_, p) = last
+        .objects
+        .iter()
+        .find(|(n, _)| n == "box")
+        .expect("box pose");
+    let rest = table.top_z() + b.shape.half_extents()[2] + scenes::scene::REST_GAP;
+    assert!((p[2] - rest).abs() < 1e-3, "box at {p:?}");
+}
+
+/// Intent: from the table top, without the box to stand on, the banana is out of reach.
+#[test]
+fn banana_from_the_table_top_fails_at_the_grasp() {
+    let r = fails_at(
+        "banana/default/grasp_banana",
+        "banana_from_table.py",
+        13,
+    );
+    let channel = r.cause.and_then(|c| c.channel);
+    assert!(
+        matches!(channel.as_deref(), Some("left_ee" | "right_ee")),
+        "{channel:?}"
+    );
+}
+
 #[test]
 fn parkour_pick_place_2_reference_plan_is_feasible() {
     feasible(
