@@ -208,8 +208,9 @@ pub fn export(dir: &Path, format: Format, out: &Path) -> Result<Vec<PathBuf>, St
     };
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let mut files = Vec::new();
-    for (e, (m, p)) in ds.episodes.iter().enumerate() {
-        let f = gather(&ds.frames(e)?, &robot)?;
+    ds.each_episode(|e, batches| {
+        let (m, p) = &ds.episodes[e];
+        let f = gather(&batches, &robot)?;
         let stem = format!(
             "{:06}_{}_{}_{}",
             p.episode_index, m.scene, m.variation, m.goal
@@ -275,7 +276,8 @@ pub fn export(dir: &Path, format: Format, out: &Path) -> Result<Vec<PathBuf>, St
         };
         crate::io::write_atomic(&path, &bytes)?;
         files.push(path);
-    }
+        Ok(())
+    })?;
     Ok(files)
 }
 

@@ -25,73 +25,135 @@ fn f64v(n: usize) -> DataType {
     fsl(DataType::Float64, n)
 }
 
-fn f64m(rows: usize, n: usize) -> DataType {
-    fsl(f64v(n), rows)
-}
-
 fn list_of(item: DataType) -> DataType {
     DataType::List(Arc::new(Field::new("item", item, false)))
 }
 
+/// What one column holds per frame.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Kind {
+    /// A float32 scalar.
+    F32,
+    /// An int64 scalar.
+    I64,
+    /// Float64 values of this shape (`[n]` a vector, `[rows, n]` nested lists).
+    F64(Vec<usize>),
+    /// `n` booleans.
+    Bool(usize),
+    /// One float64 vector of this length per movable object of the episode's scene.
+    PerObject(usize),
+}
+
+impl Kind {
+    /// The arrow type of the column.
+    pub fn data_type(&self) -> DataType {
+        match self {
+            Kind::F32 => DataType::Float32,
+            Kind::I64 => DataType::Int64,
+            Kind::F64(shape) => shape
+                .iter()
+                .rev()
+                .fold(DataType::Float64, |inner, &n| fsl(inner, n)),
+            Kind::Bool(n) => fsl(DataType::Boolean, *n),
+            Kind::PerObject(n) => list_of(f64v(*n)),
+        }
+    }
+
+    /// The `shape` of `meta/info.json` (`null` for the per-object count).
+    pub fn shape(&self) -> Value {
+        match self {
+            Kind::F32 | Kind::I64 => json!([1]),
+            Kind::F64(shape) => json!(shape),
+            Kind::Bool(n) => json!([n]),
+            Kind::PerObject(n) => json!([null, n]),
+        }
+    }
+
+    /// The shape of the element-wise statistics of `meta/stats.json`, for the numeric columns.
+    pub fn stat_shape(&self) -> Option<Vec<usize>> {
+        match self {
+            Kind::F32 | Kind::I64 => Some(vec![1]),
+            Kind::F64(shape) => Some(shape.clone()),
+            Kind::Bool(_) | Kind::PerObject(_) => None,
+        }
+    }
+
+    fn dtype(&self) -> &'static str {
+        match self {
+            Kind::F32 => "float32",
+            Kind::I64 => "int64",
+            Kind::Bool(_) => "bool",
+            Kind::F64(_) | Kind::PerObject(_) => "float64",
+        }
+    }
+}
+
+/// The frame table's columns, in order, for `joints` joints and `bodies` bodies: the one list
+/// the schema, `meta/info.json`'s features and `meta/stats.json` are derived from.
+pub fn columns(joints: usize, bodies: usize) -> Vec<(&'static str, Kind)> {
+    use Kind::*;
+    vec![
+        ("timestamp", F32),
+        ("frame_index", I64),
+        ("episode_index", I64),
+        ("index", I64),
+        ("task_index", I64),
+        ("root_pos_w", F64(vec![3])),
+        ("root_quat_w", F64(vec![4])),
+        ("joint_pos", F64(vec![joints])),
+        ("joint_vel", F64(vec![joints])),
+        ("root_lin_vel_w", F64(vec![3])),
+        ("root_ang_vel_w", F64(vec![3])),
+        ("body_pos_w", F64(vec![bodies, 3])),
+        ("body_quat_w", F64(vec![bodies, 4])),
+        ("body_lin_vel_w", F64(vec![bodies, 3])),
+        ("body_ang_vel_w", F64(vec![bodies, 3])),
+        ("contact", Bool(4)),
+        ("contact_force_w", F64(vec![4, 3])),
+        ("object_pos_w", PerObject(3)),
+        ("object_quat_w", PerObject(4)),
+        ("mode_index", I64),
+    ]
+}
+
 /// The table's schema for `joints` joints and `bodies` bodies.
 pub fn schema(joints: usize, bodies: usize) -> SchemaRef {
-    let f = |name: &str, t: DataType| Field::new(name, t, false);
-    Arc::new(Schema::new(vec![
-        f("timestamp", DataType::Float32),
-        f("frame_index", DataType::Int64),
-        f("episode_index", DataType::Int64),
-        f("index", DataType::Int64),
-        f("task_index", DataType::Int64),
-        f("root_pos_w", f64v(3)),
-        f("root_quat_w", f64v(4)),
-        f("joint_pos", f64v(joints)),
-        f("joint_vel", f64v(joints)),
-        f("root_lin_vel_w", f64v(3)),
-        f("root_ang_vel_w", f64v(3)),
-        f("body_pos_w", f64m(bodies, 3)),
-        f("body_quat_w", f64m(bodies, 4)),
-        f("body_lin_vel_w", f64m(bodies, 3)),
-        f("body_ang_vel_w", f64m(bodies, 3)),
-        f("contact", fsl(DataType::Boolean, 4)),
-        f("contact_force_w", f64m(4, 3)),
-        f("object_pos_w", list_of(f64v(3))),
-        f("object_quat_w", list_of(f64v(4))),
-        f("mode_index", DataType::Int64),
-    ]))
+    Arc::new(Schema::new(
+        columns(joints, bodies)
+            .into_iter()
+            .map(|(name, kind)| Field::new(name, kind.data_type(), false))
+            .collect::<Vec<_>>(),
+    ))
 }
 
 /// The `features` object of `meta/info.json` (dtype, shape, names) for the schema.
 pub fn features(joint_names: &[String], body_names: &[String]) -> Value {
-    let (nj, nb) = (joint_names.len(), body_names.len());
     let xyz = json!(["x", "y", "z"]);
     let wxyz = json!(["w", "x", "y", "z"]);
-    let scalar = |dtype: &str| json!({"dtype": dtype, "shape": [1], "names": null});
-    let vec =
-        |shape: Value, names: Value| json!({"dtype": "float64", "shape": shape, "names": names});
     let per_body = |axes: &Value| json!({"body": body_names, "axis": axes});
-    json!({
-        "timestamp": scalar("float32"),
-        "frame_index": scalar("int64"),
-        "episode_index": scalar("int64"),
-        "index": scalar("int64"),
-        "task_index": scalar("int64"),
-        "root_pos_w": vec(json!([3]), xyz.clone()),
-        "root_quat_w": vec(json!([4]), wxyz.clone()),
-        "joint_pos": vec(json!([nj]), json!(joint_names)),
-        "joint_vel": vec(json!([nj]), json!(joint_names)),
-        "root_lin_vel_w": vec(json!([3]), xyz.clone()),
-        "root_ang_vel_w": vec(json!([3]), xyz.clone()),
-        "body_pos_w": vec(json!([nb, 3]), per_body(&xyz)),
-        "body_quat_w": vec(json!([nb, 4]), per_body(&wxyz)),
-        "body_lin_vel_w": vec(json!([nb, 3]), per_body(&xyz)),
-        "body_ang_vel_w": vec(json!([nb, 3]), per_body(&xyz)),
-        "contact": {"dtype": "bool", "shape": [4], "names": CONTACTS},
-        "contact_force_w": vec(json!([4, 3]), json!({"contact": CONTACTS, "axis": xyz})),
-        // One entry per movable object of the episode's scene (names in meta/episodes).
-        "object_pos_w": vec(json!([null, 3]), json!({"object": "meta/episodes objects", "axis": xyz})),
-        "object_quat_w": vec(json!([null, 4]), json!({"object": "meta/episodes objects", "axis": wxyz})),
-        "mode_index": scalar("int64"),
-    })
+    // One entry per movable object of the episode's scene (names in meta/episodes).
+    let per_object = |axes: &Value| json!({"object": "meta/episodes objects", "axis": axes});
+    let names = |name: &str| match name {
+        "root_pos_w" | "root_lin_vel_w" | "root_ang_vel_w" => xyz.clone(),
+        "root_quat_w" => wxyz.clone(),
+        "joint_pos" | "joint_vel" => json!(joint_names),
+        "body_pos_w" | "body_lin_vel_w" | "body_ang_vel_w" => per_body(&xyz),
+        "body_quat_w" => per_body(&wxyz),
+        "contact" => json!(CONTACTS),
+        "contact_force_w" => json!({"contact": CONTACTS, "axis": xyz}),
+        "object_pos_w" => per_object(&xyz),
+        "object_quat_w" => per_object(&wxyz),
+        _ => Value::Null,
+    };
+    Value::Object(
+        columns(joint_names.len(), body_names.len())
+            .into_iter()
+            .map(|(name, kind)| {
+                let f = json!({"dtype": kind.dtype(), "shape": kind.shape(), "names": names(name)});
+                (name.to_string(), f)
+            })
+            .collect(),
+    )
 }
 
 /// A builder of fixed-size float64 lists of `len`.

@@ -221,29 +221,6 @@ fn reshape(v: &[f64], shape: &[usize]) -> Value {
     }
 }
 
-/// The features whose statistics `meta/stats.json` holds, with their shapes.
-fn stat_features(nj: usize, nb: usize) -> Vec<(&'static str, Vec<usize>)> {
-    vec![
-        ("timestamp", vec![1]),
-        ("frame_index", vec![1]),
-        ("episode_index", vec![1]),
-        ("index", vec![1]),
-        ("task_index", vec![1]),
-        ("root_pos_w", vec![3]),
-        ("root_quat_w", vec![4]),
-        ("joint_pos", vec![nj]),
-        ("joint_vel", vec![nj]),
-        ("root_lin_vel_w", vec![3]),
-        ("root_ang_vel_w", vec![3]),
-        ("body_pos_w", vec![nb, 3]),
-        ("body_quat_w", vec![nb, 4]),
-        ("body_lin_vel_w", vec![nb, 3]),
-        ("body_ang_vel_w", vec![nb, 3]),
-        ("contact_force_w", vec![4, 3]),
-        ("mode_index", vec![1]),
-    ]
-}
-
 /// What [`finalize`] wrote.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Totals {
@@ -268,13 +245,40 @@ pub struct SweepInfo {
     pub versions: BTreeMap<String, String>,
 }
 
+/// The data file `file` of chunk `chunk` (LeRobot's `data_path` template).
+fn data_file(dir: &Path, chunk: i64, file: i64) -> PathBuf {
+    dir.join(format!("data/chunk-{chunk:03}/file-{file:03}.parquet"))
+}
+
+/// The path, chunk and file index of the `file`-th data file.
 fn data_path(dir: &Path, file: usize) -> (PathBuf, i64, i64) {
-    let (c, f) = (file / CHUNK_SIZE, file % CHUNK_SIZE);
-    (
-        dir.join(format!("data/chunk-{c:03}/file-{f:03}.parquet")),
-        c as i64,
-        f as i64,
-    )
+    let (c, f) = ((file / CHUNK_SIZE) as i64, (file % CHUNK_SIZE) as i64);
+    (data_file(dir, c, f), c, f)
+}
+
+/// `batches` cut into one list of slices per episode, by their `episode_index` column (an
+/// episode's rows are contiguous): one pass over the rows, whatever the number of episodes.
+fn by_episode(
+    batches: &[RecordBatch],
+    what: &dyn Fn() -> String,
+) -> Result<BTreeMap<i64, Vec<RecordBatch>>, String> {
+    let mut out: BTreeMap<i64, Vec<RecordBatch>> = BTreeMap::new();
+    for b in batches {
+        let ep = b
+            .column_by_name("episode_index")
+            .and_then(|c| c.as_primitive_opt::<Int64Type>())
+            .ok_or_else(|| format!("{}: frames without episode_index", what()))?;
+        let mut lo = 0;
+        while lo < b.num_rows() {
+            let e = ep.value(lo);
+            let hi = (lo..b.num_rows())
+                .find(|&i| ep.value(i) != e)
+                .unwrap_or(b.num_rows());
+            out.entry(e).or_default().push(b.slice(lo, hi - lo));
+            lo = hi;
+        }
+    }
+    Ok(out)
 }
 
 /// Rebuilds the LeRobot files of `dir` from its finished units (under `meta/.lock`).
@@ -295,17 +299,18 @@ pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
         .map_or((0, 0), |r| (r.joint_names.len(), r.body_names.len()));
     let mut tasks: Vec<String> = Vec::new();
     let mut placed: Vec<(EpisodeMeta, Placement)> = Vec::new();
-    let mut stats: Vec<(&str, Vec<usize>, Stat)> = stat_features(nj, nb)
+    // Element-wise statistics of every numeric column.
+    let mut stats: Vec<(&str, Stat)> = frames::columns(nj, nb)
         .into_iter()
-        .map(|(n, s)| {
-            (
+        .filter_map(|(n, kind)| {
+            let shape = kind.stat_shape()?;
+            Some((
                 n,
-                s.clone(),
                 Stat {
-                    shape: s,
+                    shape,
                     ..Stat::default()
                 },
-            )
+            ))
         })
         .collect();
     let mut contact_stat = Stat {
@@ -318,6 +323,7 @@ pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
     let mut total_frames = 0i64;
     for u in &units {
         let batches = read_parquet(&unit_dir(dir, u.unit).join("frames.parquet"))?;
+        let mut parts = by_episode(&batches, &|| format!("unit {}", u.unit))?;
         // The global index of each of the unit's episodes, in order.
         let first_episode = placed.len() as i64;
         let mut from = Vec::with_capacity(u.episodes.len());
@@ -356,18 +362,7 @@ pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
             total_frames += length;
             // The episode's rows, from whichever batches hold them.
             let mut seen = 0i64;
-            for b in &batches {
-                let local = b
-                    .column_by_name("episode_index")
-                    .and_then(|c| c.as_primitive_opt::<Int64Type>())
-                    .ok_or_else(|| format!("unit {}: frames without episode_index", u.unit))?;
-                let rows: Vec<usize> = (0..b.num_rows())
-                    .filter(|&i| local.value(i) == k as i64)
-                    .collect();
-                let (Some(&lo), Some(&hi)) = (rows.first(), rows.last()) else {
-                    continue;
-                };
-                let part = b.slice(lo, hi + 1 - lo);
+            for part in parts.remove(&(k as i64)).unwrap_or_default() {
                 let fi = part
                     .column_by_name("frame_index")
                     .and_then(|c| c.as_primitive_opt::<Int64Type>())
@@ -375,7 +370,7 @@ pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
                     .clone();
                 let ep = placed[placed.len() - 1].1;
                 let part = reindex(&part, ep.episode_index, ep.task_index, ep.from_index, &fi)?;
-                for (name, _, st) in stats.iter_mut() {
+                for (name, st) in stats.iter_mut() {
                     let (v, w) = frames::f64_column(&part, name)?;
                     st.add(&v, w);
                 }
@@ -442,7 +437,7 @@ pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
         "features": features,
     });
     let mut stats_json = serde_json::Map::new();
-    for (name, _, st) in &stats {
+    for (name, st) in &stats {
         if st.count > 0 {
             stats_json.insert((*name).to_string(), st.json());
         }
@@ -578,37 +573,56 @@ impl Dataset {
     }
 
     /// The frames of episode `e` (an index into [`Dataset::episodes`]), as record batches.
+    /// To visit every episode, [`Dataset::each_episode`] reads each data file once.
     pub fn frames(&self, e: usize) -> Result<Vec<RecordBatch>, String> {
         let (_, p) = self
             .episodes
             .get(e)
             .ok_or_else(|| format!("no episode {e}"))?;
-        let path = self.dir.join(format!(
-            "data/chunk-{:03}/file-{:03}.parquet",
-            p.chunk_index, p.file_index
-        ));
-        let mut out = Vec::new();
-        for b in read_parquet(&path)? {
-            let ep = b
-                .column_by_name("episode_index")
-                .and_then(|c| c.as_primitive_opt::<Int64Type>())
-                .ok_or_else(|| format!("{}: no episode_index", path.display()))?;
-            let rows: Vec<usize> = (0..b.num_rows())
-                .filter(|&i| ep.value(i) == p.episode_index)
-                .collect();
-            if let (Some(&lo), Some(&hi)) = (rows.first(), rows.last()) {
-                out.push(b.slice(lo, hi + 1 - lo));
-            }
-        }
-        let n: usize = out.iter().map(|b| b.num_rows()).sum();
-        if n as i64 != p.length {
-            return Err(format!(
-                "{}: episode {} has {n} frames, meta/episodes says {}",
-                path.display(),
-                p.episode_index,
-                p.length
-            ));
-        }
-        Ok(out)
+        let path = self.data_file(p);
+        let mut parts = by_episode(&read_parquet(&path)?, &|| path.display().to_string())?;
+        checked(&path, p, parts.remove(&p.episode_index))
     }
+
+    /// Calls `f` with every episode's index (into [`Dataset::episodes`]) and frames, in order,
+    /// reading each data file once.
+    pub fn each_episode(
+        &self,
+        mut f: impl FnMut(usize, Vec<RecordBatch>) -> Result<(), String>,
+    ) -> Result<(), String> {
+        let mut open: Option<(PathBuf, BTreeMap<i64, Vec<RecordBatch>>)> = None;
+        for (e, (_, p)) in self.episodes.iter().enumerate() {
+            let path = self.data_file(p);
+            if open.as_ref().is_none_or(|(o, _)| *o != path) {
+                let parts = by_episode(&read_parquet(&path)?, &|| path.display().to_string())?;
+                open = Some((path.clone(), parts));
+            }
+            let parts = open.as_mut().and_then(|(_, m)| m.remove(&p.episode_index));
+            f(e, checked(&path, p, parts)?)?;
+        }
+        Ok(())
+    }
+
+    fn data_file(&self, p: &Placement) -> PathBuf {
+        data_file(&self.dir, p.chunk_index, p.file_index)
+    }
+}
+
+/// An episode's slices, refused unless they hold as many frames as `meta/episodes` says.
+fn checked(
+    path: &Path,
+    p: &Placement,
+    parts: Option<Vec<RecordBatch>>,
+) -> Result<Vec<RecordBatch>, String> {
+    let out = parts.unwrap_or_default();
+    let n: usize = out.iter().map(|b| b.num_rows()).sum();
+    if n as i64 != p.length {
+        return Err(format!(
+            "{}: episode {} has {n} frames, meta/episodes says {}",
+            path.display(),
+            p.episode_index,
+            p.length
+        ));
+    }
+    Ok(out)
 }

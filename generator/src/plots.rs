@@ -2,6 +2,7 @@
 //! per task the hand and foot trajectories of every episode (x, y and z against time, the
 //! paper's figure 4, top), and per search the best score against the nodes evaluated.
 
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -198,60 +199,54 @@ pub fn plots(dir: &Path, out: &Path) -> Result<Vec<PathBuf>, String> {
             .iter()
             .map(|(_, b, _)| robot.body_names.iter().position(|n| n == b))
             .collect();
-        let mut tasks: Vec<&str> = ds
-            .episodes
-            .iter()
-            .map(|(m, _)| m.task_id.as_str())
-            .collect();
-        tasks.dedup();
-        tasks.sort_unstable();
-        tasks.dedup();
-        for task in tasks {
-            let mut panels: Vec<Panel> = ["x", "y", "z"]
-                .iter()
-                .map(|a| Panel {
-                    title: format!("{task}: {a} of the feet and hands, every episode"),
-                    x_label: "t (s)".into(),
-                    y_label: format!("{a} (m)"),
-                    series: Vec::new(),
-                })
-                .collect();
-            for (e, (m, _)) in ds.episodes.iter().enumerate() {
-                if m.task_id != task {
-                    continue;
-                }
-                let batches = ds.frames(e)?;
-                let mut pos = Vec::new();
-                let mut t = Vec::new();
-                for b in &batches {
-                    pos.extend(datasets::frames::f64_column(b, "body_pos_w")?.0);
-                    t.extend(datasets::frames::f64_column(b, "timestamp")?.0);
-                }
-                let nb = robot.body_names.len();
-                if pos.len() != t.len() * nb * 3 {
-                    return Err(format!(
-                        "episode {e}: body_pos_w holds {} values for {} frames of {nb} bodies",
-                        pos.len(),
-                        t.len()
-                    ));
-                }
-                for (k, (_, _, colour)) in EFFECTORS.iter().enumerate() {
-                    let Some(b) = bodies[k] else { continue };
-                    for (axis, panel) in panels.iter_mut().enumerate() {
-                        panel.series.push(Series {
-                            colour,
-                            points: t
-                                .iter()
-                                .enumerate()
-                                .map(|(i, &ti)| (ti, pos[(i * nb + b) * 3 + axis]))
-                                .collect(),
-                        });
-                    }
+        // Per task (in order), the x, y and z panels; every episode adds its series.
+        let mut tasks: BTreeMap<&str, Vec<Panel>> = BTreeMap::new();
+        let nb = robot.body_names.len();
+        ds.each_episode(|e, batches| {
+            let task = ds.episodes[e].0.task_id.as_str();
+            let panels = tasks.entry(task).or_insert_with(|| {
+                ["x", "y", "z"]
+                    .iter()
+                    .map(|a| Panel {
+                        title: format!("{task}: {a} of the feet and hands, every episode"),
+                        x_label: "t (s)".into(),
+                        y_label: format!("{a} (m)"),
+                        series: Vec::new(),
+                    })
+                    .collect()
+            });
+            let mut pos = Vec::new();
+            let mut t = Vec::new();
+            for b in &batches {
+                pos.extend(datasets::frames::f64_column(b, "body_pos_w")?.0);
+                t.extend(datasets::frames::f64_column(b, "timestamp")?.0);
+            }
+            if pos.len() != t.len() * nb * 3 {
+                return Err(format!(
+                    "episode {e}: body_pos_w holds {} values for {} frames of {nb} bodies",
+                    pos.len(),
+                    t.len()
+                ));
+            }
+            for (k, (_, _, colour)) in EFFECTORS.iter().enumerate() {
+                let Some(b) = bodies[k] else { continue };
+                for (axis, panel) in panels.iter_mut().enumerate() {
+                    panel.series.push(Series {
+                        colour,
+                        points: t
+                            .iter()
+                            .enumerate()
+                            .map(|(i, &ti)| (ti, pos[(i * nb + b) * 3 + axis]))
+                            .collect(),
+                    });
                 }
             }
-            let legend: Vec<(&str, &str)> = EFFECTORS.iter().map(|(n, _, c)| (*n, *c)).collect();
+            Ok(())
+        })?;
+        let legend: Vec<(&str, &str)> = EFFECTORS.iter().map(|(n, _, c)| (*n, *c)).collect();
+        for (task, panels) in &tasks {
             let path = out.join(format!("{}_end_effectors.svg", slug(task)));
-            datasets::io::write_atomic(&path, svg(&panels, &legend).as_bytes())?;
+            datasets::io::write_atomic(&path, svg(panels, &legend).as_bytes())?;
             files.push(path);
         }
     }

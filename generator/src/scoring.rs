@@ -273,6 +273,7 @@ pub fn to_json(report: &solver::to::Report) -> serde_json::Value {
         "jerk": report.jerk,
         "iterations": report.iterations,
         "max_violation": report.max_violation,
+        "contact_drift": report.contact_drift,
         "worst": report.worst,
         "durations": report.durations,
         "duration": report.durations.iter().sum::<f64>(),

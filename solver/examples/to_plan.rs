@@ -61,7 +61,7 @@ fn main() {
     }
     match solver::to::optimize(&task.scene, &model, &plan, targets, &ik, &settings) {
         Ok(r) => eprintln!(
-            "to: converged {} status {:?} cost {:.4} residual {:.4} jerk {:.4} iterations {} max violation {:.2e} knots {} vars {} in {:.2} s, {} frames\n  {}",
+            "to: converged {} status {:?} cost {:.4} residual {:.4} jerk {:.4} iterations {} max violation {:.2e} contact drift {:.4} m knots {} vars {} in {:.2} s, {} frames\n  {}",
             r.converged,
             r.status,
             r.cost,
@@ -69,6 +69,7 @@ fn main() {
             r.jerk,
             r.iterations,
             r.max_violation,
+            r.contact_drift,
             r.knots,
             r.variables,
             r.solve_time,

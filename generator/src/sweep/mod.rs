@@ -381,8 +381,16 @@ fn run_unit(o: &SweepOptions, u: &Unit, multi: &MultiProgress) -> Result<UnitRep
     }
     let mut chosen: Vec<(usize, Outcome)> = best.into_values().collect();
     chosen.sort_by_key(|(id, _)| *id);
-    let model = robots::g1::model();
-    let robot = robot_info(&model, o.config.output.fps);
+    // The evaluator's model, which the kinematic stages load; a rules-only sweep has none.
+    let loaded;
+    let model = match reevaluate.model() {
+        Some(m) => m,
+        None => {
+            loaded = robots::g1::model();
+            &loaded
+        }
+    };
+    let robot = robot_info(model, o.config.output.fps);
     let id = search_id(&u.task.to_string(), u.seed);
     let mut metas = Vec::new();
     let mut trajectories = Vec::new();

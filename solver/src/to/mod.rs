@@ -42,6 +42,8 @@ pub struct Settings {
     pub sqp: sqp::Settings,
     /// Frame rate of the resampled trajectory, Hz.
     pub fps: f64,
+    /// Largest slip of a held contact between knots accepted as converged, m.
+    pub max_drift: f64,
 }
 
 impl Default for Settings {
@@ -69,6 +71,7 @@ impl Default for Settings {
                 ..sqp::Settings::default()
             },
             fps: FPS,
+            max_drift: 0.01,
         }
     }
 }
@@ -90,6 +93,8 @@ pub struct Report {
     pub iterations: usize,
     /// Largest violation at the end.
     pub max_violation: f64,
+    /// Largest slip of a held contact within its phase over the frames, m.
+    pub contact_drift: f64,
     /// The worst violated row, when not converged.
     pub worst: Option<String>,
     /// Stage durations, s.
@@ -230,14 +235,26 @@ pub fn optimize(
     let (rows, _) = sqp::Nlp::values(&p, &out.state).unwrap_or_default();
     let residual = p.residual(&rows);
     let jerk = p.jerk(&out.state);
-    let converged = out.status == Status::Feasible;
+    let trajectory = trajectory::resample(&p, &out.state, settings.fps);
+    // The rows hold at the knots; between them a held contact must not slide either, or the
+    // frames the dataset writes are not the motion the rows describe.
+    let drift = trajectory::contact_drift(&p, &trajectory);
+    let slipping = drift
+        .as_ref()
+        .filter(|d| out.status == Status::Feasible && d.distance > settings.max_drift);
+    let converged = out.status == Status::Feasible && slipping.is_none();
     let worst = rows
         .iter()
         .filter(|r| r.violation() > settings.sqp.tol)
         .max_by(|a, b| a.violation().total_cmp(&b.violation()))
         .map(|r| describe(&p, r));
     let total: f64 = out.state.t.iter().sum();
-    let feedback = if converged {
+    let feedback = if let Some(d) = slipping {
+        format!(
+            "The trajectory optimisation met its rows at the knots, but between knots {} slides {:.3} m within its contact in mode {} (at {:.2} s; at most {} m is accepted).",
+            d.channel, d.distance, d.mode, d.t, settings.max_drift
+        )
+    } else if converged {
         format!(
             "The trajectory optimisation converged: {total:.1} s of motion, cost {:.3} (residual {residual:.4}, jerk {jerk:.3}).",
             residual + jerk
@@ -250,7 +267,6 @@ pub fn optimize(
             worst.clone().unwrap_or_else(|| "no row identified".into())
         )
     };
-    let trajectory = trajectory::resample(&p, &out.state, settings.fps);
     let solution = knot_solutions(&p, &out.state);
     Ok(Report {
         converged,
@@ -260,6 +276,7 @@ pub fn optimize(
         jerk,
         iterations: out.info.iterations,
         max_violation: out.info.max_violation,
+        contact_drift: drift.map_or(0.0, |d| d.distance),
         worst,
         durations: out.state.t.clone(),
         knots: p.knots(),

@@ -249,6 +249,109 @@ pub fn resample(p: &Problem, st: &State, fps: f64) -> Trajectory {
     }
 }
 
+/// The largest slip of a robot contact within one of its contact phases, measured on the
+/// frames (between the knots, where the TO's rows do not reach).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Drift {
+    /// How far the contact point moved from where its phase began, m (in the frame of what
+    /// it touches: the world, or the movable object it holds).
+    pub distance: f64,
+    /// The channel (`left_sole`, ...).
+    pub channel: String,
+    /// The plan mode of the frame where it is largest.
+    pub mode: usize,
+    /// The time of that frame, s.
+    pub t: f64,
+}
+
+/// The worst [`Drift`] of the frames of `tr`, recomputed from each frame's configuration
+/// (forward kinematics of the frame's root and joints) and object poses; `None` when no
+/// contact is held over two frames.
+pub fn contact_drift(p: &Problem, tr: &Trajectory) -> Option<Drift> {
+    let model = p.kin.model;
+    let scene = p.kin.scene;
+    let joints: Vec<usize> = tr
+        .joint_names
+        .iter()
+        .map(|n| model.joint_id(n))
+        .collect::<Option<_>>()?;
+    // Robot contact channels: (channel, frame slot, model contact frame).
+    let contacts: Vec<(usize, usize, &robots::model::ContactFrame)> = scene
+        .channels
+        .iter()
+        .enumerate()
+        .filter_map(|(c, ch)| {
+            let slot = slot_of_channel(&ch.name)?;
+            Some((c, slot, model.contact_for_channel(&ch.name)?))
+        })
+        .collect();
+    // Each mode's contact values, from its interior knots (a switch knot merges two modes').
+    let layout = &p.kin.layout;
+    let modes = layout.knots.iter().map(|k| k.mode + 1).max().unwrap_or(0);
+    let values: Vec<&[scenes::ContactValue]> = (0..modes)
+        .map(|m| {
+            let of_mode = |k: &&crate::ik::plan::Knot| k.mode == m;
+            let interior = layout
+                .knots
+                .iter()
+                .filter(of_mode)
+                .find(|k| k.kind == crate::ik::plan::KnotKind::Interior);
+            interior
+                .or_else(|| layout.knots.iter().find(of_mode))
+                .map_or(&[][..], |k| &k.values[..])
+        })
+        .collect();
+    let mut data = robots::Data::new(model);
+    let mut q = vec![0.0; model.nq];
+    // Per contact: the phase's feature and where the point was at its first frame.
+    let mut held: Vec<Option<(u32, Vec3)>> = vec![None; contacts.len()];
+    let mut worst: Option<Drift> = None;
+    for f in &tr.frames {
+        q[..3].copy_from_slice(&f.root_pos);
+        q[3..7].copy_from_slice(&f.root_quat_wxyz);
+        for (&j, &x) in joints.iter().zip(&f.joint_pos) {
+            q[model.idx_q(j)] = x;
+        }
+        robots::forward_kinematics(model, &mut data, &q);
+        for (i, &(c, slot, frame)) in contacts.iter().enumerate() {
+            let env = values
+                .get(f.mode)
+                .and_then(|v| v.get(c))
+                .and_then(|v| v.env_id());
+            let (Some(env), true) = (env, f.contact[slot]) else {
+                held[i] = None;
+                continue;
+            };
+            let mut at = frame.world_pose(&data.body_pose[frame.body]).trans;
+            // On a movable object, in the object's (upright) frame.
+            let holder = scene
+                .feature(env)
+                .and_then(|feat| p.kin.movables.iter().position(|&o| o == feat.object));
+            if let Some(s) = holder {
+                let [w, _, _, z] = f.object_quat_wxyz[s];
+                let (sn, cs) = (2.0 * z.atan2(w)).sin_cos();
+                let rel = at - Vec3::from(f.object_pos[s]);
+                at = Vec3::new(cs * rel.x + sn * rel.y, -sn * rel.x + cs * rel.y, rel.z);
+            }
+            match held[i] {
+                Some((e, p0)) if e == env => {
+                    let d = (at - p0).norm();
+                    if worst.as_ref().is_none_or(|w| d > w.distance) {
+                        worst = Some(Drift {
+                            distance: d,
+                            channel: scene.channels[c].name.clone(),
+                            mode: f.mode,
+                            t: f.t,
+                        });
+                    }
+                }
+                _ => held[i] = Some((env, at)),
+            }
+        }
+    }
+    worst
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -21,6 +21,12 @@ fn task(id: &str) -> Task {
         .expect("task")
 }
 
+/// The scene object called `name`.
+fn object<'t>(t: &'t Task, name: &str) -> &'t scenes::scene::Object {
+    let i = t.scene.object_index(name).expect("object");
+    &t.scene.objects[i]
+}
+
 fn run(id: &str, file: &str) -> (ContactPlan, Report) {
     run_source(id, file, &fixture(file))
 }
@@ -214,18 +220,8 @@ fn banana_reference_plan_is_feasible() {
     let id = "banana/default/grasp_banana";
     let r = feasible(id, "banana.py");
     let t = task(id);
-    let b = t
-        .scene
-        .objects
-        .iter()
-        .find(|o| o.name == "box")
-        .expect("box");
-    let table = t
-        .scene
-        .objects
-        .iter()
-        .find(|o| o.name == "table")
-        .expect("table");
+    let b = object(&t, "box");
+    let table = object(&t, "table");
     // The box ends on the table top (0.725 + half height + 5 mm), the robot standing on it.
     let last = r.knots.last().expect("knots");
     let (_, p) = last
@@ -240,11 +236,7 @@ fn banana_reference_plan_is_feasible() {
 /// Intent: from the table top, without the box to stand on, the banana is out of reach.
 #[test]
 fn banana_from_the_table_top_fails_at_the_grasp() {
-    let r = fails_at(
-        "banana/default/grasp_banana",
-        "banana_from_table.py",
-        13,
-    );
+    let r = fails_at("banana/default/grasp_banana", "banana_from_table.py", 13);
     let channel = r.cause.and_then(|c| c.channel);
     assert!(
         matches!(channel.as_deref(), Some("left_ee" | "right_ee")),
@@ -299,18 +291,8 @@ fn under_table_reference_plan_is_feasible() {
     let id = "under_table_pick_place/default/box_from_under_table";
     let r = feasible(id, "under_table_pick_place.py");
     let t = task(id);
-    let top = t
-        .scene
-        .objects
-        .iter()
-        .find(|o| o.name == "table_top")
-        .expect("table_top");
-    let b = t
-        .scene
-        .objects
-        .iter()
-        .find(|o| o.name == "box")
-        .expect("box");
+    let top = object(&t, "table_top");
+    let b = object(&t, "box");
     let (th, bh) = (top.shape.half_extents(), b.shape.half_extents());
     let clear_of_top = |p: &[f64; 4]| {
         (p[0] - top.xyz[0]).abs() >= th[0] + bh[0] - 0.03
@@ -348,12 +330,7 @@ fn move_through_clutter_reference_plan_is_feasible() {
     let id = "move_through_clutter/default/reach_exit";
     let r = feasible(id, "move_through_clutter.py");
     let t = task(id);
-    let wall = t
-        .scene
-        .objects
-        .iter()
-        .find(|o| o.name == "wall_left")
-        .expect("wall");
+    let wall = object(&t, "wall_left");
     let inner = wall.xyz[1] - wall.shape.half_extents()[1];
     let last = r.knots.last().expect("knots");
     for (name, p) in &last.objects {

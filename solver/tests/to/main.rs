@@ -245,6 +245,12 @@ fn reevaluate(t: &Task, plan: &ContactPlan, model: &robots::Model, r: &Report) {
             };
         }
     }
+    // The solver's own measure of the same slip, by another route (phases by plan value).
+    assert!(
+        (r.contact_drift - worst_slip).abs() < 1e-9,
+        "the report's contact drift {} against {worst_slip}",
+        r.contact_drift
+    );
     assert!(
         worst_slip < 0.01,
         "a contact moved {worst_slip} m during its phase"
@@ -312,6 +318,36 @@ fn movables(t: &Task) -> Vec<usize> {
     (0..t.scene.objects.len())
         .filter(|&o| t.scene.objects[o].is_movable())
         .collect()
+}
+
+/// Frames of the warm start (the kinematic check's knots, held between them) keep the feet
+/// put; moving the root by 5 cm in one frame of the double stance makes both soles slide by
+/// that much, and the drift says so, where and when.
+#[test]
+fn a_contact_sliding_between_knots_is_measured_on_the_frames() {
+    let t = task("parkour_pick_place_2/default/place_box_on_table");
+    let model = robots::g1::model();
+    let p = plan(&t, "parkour_pick_place_2.py", 3);
+    let ik = solver::ik::check(&t.scene, &model, &p, &solver::ik::Settings::default());
+    assert!(ik.feasible, "{}", ik.feedback);
+    let settings = Settings::default();
+    let (problem, st) = solver::to::setup(&t.scene, &model, &p, &t.goal().targets, &ik, &settings)
+        .expect("the TO starts");
+    let mut tr = solver::to::trajectory::resample(&problem, &st, settings.fps);
+    let still = solver::to::trajectory::contact_drift(&problem, &tr).expect("held contacts");
+    assert!(still.distance < 5e-3, "{still:?}");
+    // A frame of mode 0 (both soles on the floor) after its first.
+    let i = tr
+        .frames
+        .iter()
+        .rposition(|f| f.mode == 0 && f.contact[0] && f.contact[1])
+        .expect("a double-stance frame");
+    assert!(i > 0);
+    tr.frames[i].root_pos[0] += 0.05;
+    let d = solver::to::trajectory::contact_drift(&problem, &tr).expect("held contacts");
+    assert!((d.distance - 0.05).abs() < 5e-3, "{d:?}");
+    assert!(d.channel.ends_with("_sole") && d.mode == 0, "{d:?}");
+    assert!((d.t - tr.frames[i].t).abs() < 1e-12, "{d:?}");
 }
 
 /// A step with the box at rest: standing, one foot lifted, set down again.
