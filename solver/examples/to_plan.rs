@@ -32,6 +32,12 @@ fn main() {
     }
     // QP=clarabel solves the TO's QPs with clarabel instead of the structured interior point.
     settings.sqp.structured = std::env::var("QP").map_or(true, |v| v != "clarabel");
+    // KNOTS=n sets the knots per mode.
+    if let Some(n) = std::env::var("KNOTS").ok().and_then(|v| v.parse().ok()) {
+        settings.knots_per_mode = n;
+    }
+    // STICKING=0 leaves out the sticking rows (for comparison).
+    settings.sticking = std::env::var("STICKING").map_or(true, |v| v != "0");
     let ik_settings = solver::ik::Settings::default();
     let model = robots::g1::model();
     let ik = solver::ik::check(&task.scene, &model, &plan, &ik_settings);
@@ -61,7 +67,7 @@ fn main() {
     }
     match solver::to::optimize(&task.scene, &model, &plan, targets, &ik, &settings) {
         Ok(r) => eprintln!(
-            "to: converged {} status {:?} cost {:.4} residual {:.4} jerk {:.4} iterations {} max violation {:.2e} contact drift {:.4} m knots {} vars {} in {:.2} s, {} frames\n  {}",
+            "to: converged {} status {:?} cost {:.4} residual {:.4} jerk {:.4} iterations {} max violation {:.2e} contact drift {:.4} m knots {} vars {} in {:.2} s, {} frames\n  durations {:.2?}\n  {}",
             r.converged,
             r.status,
             r.cost,
@@ -74,6 +80,7 @@ fn main() {
             r.variables,
             r.solve_time,
             r.trajectory.frames.len(),
+            r.durations,
             r.feedback
         ),
         Err(e) => eprintln!("to: {e:?}"),

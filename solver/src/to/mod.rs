@@ -44,6 +44,8 @@ pub struct Settings {
     pub fps: f64,
     /// Largest slip of a held contact between knots accepted as converged, m.
     pub max_drift: f64,
+    /// Sticking rows: a contact pinned at both knots of an interval is pinned at its midpoint.
+    pub sticking: bool,
 }
 
 impl Default for Settings {
@@ -72,6 +74,7 @@ impl Default for Settings {
             },
             fps: FPS,
             max_drift: 0.01,
+            sticking: true,
         }
     }
 }
@@ -202,6 +205,7 @@ pub fn setup<'a>(
 fn describe(p: &Problem, r: &Row) -> String {
     let mode = p.kin.layout.knots[r.label.knot].mode;
     let what = match &r.label.what {
+        ik::What::Dynamics("sticking") => "a held contact moving between knots".to_string(),
         ik::What::Dynamics(part) => format!("the {part} dynamics"),
         ik::What::Friction => "a friction cone".to_string(),
         ik::What::VelocityLimit => "a joint velocity limit".to_string(),

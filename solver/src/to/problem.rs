@@ -1,7 +1,8 @@
 //! The kinodynamic multiple-shooting problem over a whole plan (DESIGN.md section 6, paper
 //! eq. 2): the kinematic rows of [`crate::ik`] on the TO's knots, plus per interval the
 //! robot's integration and centroidal dynamics, every movable object's Newton-Euler dynamics,
-//! friction cones, velocity limits, the stage durations and the jerk cost.
+//! friction cones, velocity limits, sticking contacts between knots, the stage durations and
+//! the jerk cost.
 //!
 //! Variables, in order: the kinematic problem's (robot tangent and object poses per knot,
 //! contact phases); per knot the robot velocity `v`, acceleration `a`, centroidal momentum `h`
@@ -109,6 +110,9 @@ pub struct Problem<'a> {
     pub modes: usize,
     /// Force points per knot.
     pub forces: Vec<Vec<ForcePoint>>,
+    /// Per interval, the robot contacts one phase pins on a fixed face at both of its knots:
+    /// (channel, model contact frame, sole). They must not move between the knots either.
+    pub pinned: Vec<Vec<(usize, usize, bool)>>,
     /// First TO-dynamics variable (after the kinematic ones).
     dyn_offset: usize,
     /// Dynamics variables per knot.
@@ -178,6 +182,34 @@ impl<'a> Problem<'a> {
             forces.push(pts);
             force_end.push(next);
         }
+        let layout = &kin.layout;
+        let pinned = (0..knots.saturating_sub(1))
+            .map(|k| {
+                (0..scene.channels.len())
+                    .filter_map(|c| {
+                        let ph = layout.knot_phase[k][c]?;
+                        if layout.knot_phase[k + 1][c] != Some(ph) {
+                            return None;
+                        }
+                        let sole = match scene.channels[c].kind {
+                            ChannelKind::Sole => true,
+                            ChannelKind::Ee => false,
+                            ChannelKind::Object(_) => return None,
+                        };
+                        let env_id = layout.phases[ph].value.env_id()?;
+                        // On a movable object the contact moves with it (not covered here).
+                        if kin.face(env_id)?.slot.is_some() {
+                            return None;
+                        }
+                        let contact = model
+                            .contacts
+                            .iter()
+                            .position(|f| f.channel == scene.channels[c].name)?;
+                        Some((c, contact, sole))
+                    })
+                    .collect()
+            })
+            .collect();
         let dur_offset = next;
         let n = next + modes;
         let objects = kin
@@ -208,6 +240,7 @@ impl<'a> Problem<'a> {
             per_mode,
             modes,
             forces,
+            pinned,
             dyn_offset,
             dyn_stride,
             force_end,
@@ -537,6 +570,128 @@ impl<'a> Problem<'a> {
         }
     }
 
+    /// The points of interval `k`'s pinned contacts at configuration `q` (three corners of
+    /// a sole, which fix its pose; a palm's origin), appended to `out`.
+    fn pinned_points(&self, k: usize, q: &[f64], data: &mut Data, out: &mut Vec<Vec3>) {
+        let model = self.kin.model;
+        robots::forward_kinematics(model, data, q);
+        for &(_, contact, sole) in &self.pinned[k] {
+            let c = &model.contacts[contact];
+            if sole {
+                out.extend(c.corners(&data.body_pose[c.body]).into_iter().take(3));
+            } else {
+                out.push(c.world_pose(&data.body_pose[c.body]).trans);
+            }
+        }
+    }
+
+    /// `p(q_k ⊕ δ) − p(q_k)` for the pinned points `p` of interval `k`, flattened.
+    fn pinned_residual(
+        &self,
+        k: usize,
+        qk: &[f64],
+        delta: &[f64],
+        ws: &mut Workspace,
+        out: &mut Vec<f64>,
+    ) {
+        let model = self.kin.model;
+        let (mut at, mut mid) = (Vec::new(), Vec::new());
+        self.pinned_points(k, qk, &mut ws.data, &mut at);
+        let mut q = vec![0.0; model.nq];
+        robots::config::integrate(model, qk, delta, &mut q);
+        self.pinned_points(k, &q, &mut ws.data, &mut mid);
+        out.clear();
+        for (a, b) in at.iter().zip(&mid) {
+            out.extend((b - a).iter());
+        }
+    }
+
+    /// Sticking rows of interval `k`: every pinned contact point is where it was at knot `k`
+    /// at the interval's midpoint too. With the kinematic rows pinning it at both knots and
+    /// the motion quadratic in τ between them, the point then stays put through the
+    /// interval to first order (its velocity and acceleration along the contact vanish).
+    fn sticking_rows(
+        &self,
+        st: &State,
+        k: usize,
+        ws: &mut Workspace,
+        rows: &mut Vec<Row>,
+        with_jac: bool,
+    ) {
+        if self.pinned[k].is_empty() {
+            return;
+        }
+        let model = self.kin.model;
+        let nv = model.nv;
+        let tau = 0.5 * self.dt(st, k);
+        let (v, a) = (&st.v[k], &st.a[k]);
+        let delta: Vec<f64> = (0..nv)
+            .map(|j| v[j] * tau + 0.5 * a[j] * tau * tau)
+            .collect();
+        let qk = &st.kin.q[k];
+        let mut base = Vec::new();
+        self.pinned_residual(k, qk, &delta, ws, &mut base);
+        let mut jac: Vec<Vec<(usize, f64)>> = vec![Vec::new(); base.len()];
+        if with_jac {
+            let h = 1e-6;
+            let mut out = Vec::new();
+            let mut e = vec![0.0; nv];
+            let mut q = vec![0.0; model.nq];
+            // ∂τ/∂T of the mode's duration T (τ = T / (2 N)).
+            let dtau = 0.5 / self.per_mode as f64;
+            let mut d_t = vec![0.0; base.len()];
+            for j in 0..nv {
+                // Along δ: through v (·τ), a (·τ²/2) and τ itself (·(v + a τ)).
+                let mut dj = delta.clone();
+                dj[j] += h;
+                self.pinned_residual(k, qk, &dj, ws, &mut out);
+                let along = v[j] + a[j] * tau;
+                for (r, (&o, &b)) in out.iter().zip(&base).enumerate() {
+                    let g = (o - b) / h;
+                    if g.abs() > 1e-9 {
+                        jac[r].push((self.v_var(k, j), g * tau));
+                        jac[r].push((self.a_var(k, j), g * 0.5 * tau * tau));
+                    }
+                    d_t[r] += g * along * dtau;
+                }
+                // Along q_k, with δ applied at the moved knot.
+                e.iter_mut().for_each(|x| *x = 0.0);
+                e[j] = h;
+                robots::config::integrate(model, qk, &e, &mut q);
+                self.pinned_residual(k, &q, &delta, ws, &mut out);
+                for (r, (&o, &b)) in out.iter().zip(&base).enumerate() {
+                    let g = (o - b) / h;
+                    if g.abs() > 1e-9 {
+                        jac[r].push((self.kin.vars.robot(k, j), g));
+                    }
+                }
+            }
+            let tv = self.t_var(self.kin.layout.knots[k].mode);
+            for (r, g) in d_t.into_iter().enumerate() {
+                if g.abs() > 1e-9 {
+                    jac[r].push((tv, g));
+                }
+            }
+        }
+        let mut r = 0;
+        for &(channel, _, sole) in &self.pinned[k] {
+            for _ in 0..if sole { 9 } else { 3 } {
+                rows.push(Row {
+                    value: base[r],
+                    jac: std::mem::take(&mut jac[r]),
+                    eq: true,
+                    label: Label {
+                        knot: k,
+                        channel: Some(channel),
+                        env_id: None,
+                        what: What::Dynamics("sticking"),
+                    },
+                });
+                r += 1;
+            }
+        }
+    }
+
     /// `h_k − A_G(q_k) v_k / m`: the momentum variables are the kinematics' momentum.
     fn map_residual(&self, st: &State, k: usize, kin: &Kin, out: &mut Vec<f64>) {
         out.clear();
@@ -832,6 +987,9 @@ impl<'a> Problem<'a> {
         for k in 0..self.knots() {
             if k + 1 < self.knots() {
                 self.interval_rows(st, k, &mut ws, &mut rows, with_jac);
+                if self.settings.sticking {
+                    self.sticking_rows(st, k, &mut ws, &mut rows, with_jac);
+                }
             }
             self.knot_rows(st, k, &mut rows);
         }

@@ -320,6 +320,26 @@ fn movables(t: &Task) -> Vec<usize> {
         .collect()
 }
 
+/// The TO problem of the first `modes` modes of the PPP2 reference plan and its warm start.
+fn warm_start<'a>(
+    t: &'a Task,
+    model: &'a robots::Model,
+    modes: usize,
+) -> (solver::to::Problem<'a>, solver::to::problem::State) {
+    let p = plan(t, "parkour_pick_place_2.py", modes);
+    let ik = solver::ik::check(&t.scene, model, &p, &solver::ik::Settings::default());
+    assert!(ik.feasible, "{}", ik.feedback);
+    solver::to::setup(
+        &t.scene,
+        model,
+        &p,
+        &t.goal().targets,
+        &ik,
+        &Settings::default(),
+    )
+    .expect("the TO starts")
+}
+
 /// Frames of the warm start (the kinematic check's knots, held between them) keep the feet
 /// put; moving the root by 5 cm in one frame of the double stance makes both soles slide by
 /// that much, and the drift says so, where and when.
@@ -327,13 +347,8 @@ fn movables(t: &Task) -> Vec<usize> {
 fn a_contact_sliding_between_knots_is_measured_on_the_frames() {
     let t = task("parkour_pick_place_2/default/place_box_on_table");
     let model = robots::g1::model();
-    let p = plan(&t, "parkour_pick_place_2.py", 3);
-    let ik = solver::ik::check(&t.scene, &model, &p, &solver::ik::Settings::default());
-    assert!(ik.feasible, "{}", ik.feedback);
-    let settings = Settings::default();
-    let (problem, st) = solver::to::setup(&t.scene, &model, &p, &t.goal().targets, &ik, &settings)
-        .expect("the TO starts");
-    let mut tr = solver::to::trajectory::resample(&problem, &st, settings.fps);
+    let (problem, st) = warm_start(&t, &model, 3);
+    let mut tr = solver::to::trajectory::resample(&problem, &st, solver::to::FPS);
     let still = solver::to::trajectory::contact_drift(&problem, &tr).expect("held contacts");
     assert!(still.distance < 5e-3, "{still:?}");
     // A frame of mode 0 (both soles on the floor) after its first.
@@ -348,6 +363,40 @@ fn a_contact_sliding_between_knots_is_measured_on_the_frames() {
     assert!((d.distance - 0.05).abs() < 5e-3, "{d:?}");
     assert!(d.channel.ends_with("_sole") && d.mode == 0, "{d:?}");
     assert!((d.t - tr.frames[i].t).abs() < 1e-12, "{d:?}");
+}
+
+/// Sticking rows: with the robot carried bodily forward at 0.2 m/s through an interval of
+/// the double stance, the soles' corners are displaced by v·dt/2 at its midpoint, and that is
+/// what the interval's sticking rows read.
+#[test]
+fn sticking_rows_read_a_contact_moving_between_knots() {
+    let t = task("parkour_pick_place_2/default/place_box_on_table");
+    let model = robots::g1::model();
+    let (problem, mut st) = warm_start(&t, &model, 3);
+    let k = 1; // inside mode 0, both soles on the floor
+    assert_eq!(problem.pinned[k].len(), 2, "{:?}", problem.pinned[k]);
+    let sticking = |st: &solver::to::problem::State| -> Vec<f64> {
+        let (rows, _) = solver::sqp::Nlp::values(&problem, st).expect("values");
+        rows.iter()
+            .filter(|r| r.label.knot == k && r.label.what == solver::ik::What::Dynamics("sticking"))
+            .map(|r| r.value)
+            .collect()
+    };
+    let still = sticking(&st);
+    assert_eq!(still.len(), 2 * 9, "three corners of each sole");
+    let (v, dt) = (0.2, problem.dt(&st, k));
+    st.v[k].iter_mut().for_each(|x| *x = 0.0);
+    st.a[k].iter_mut().for_each(|x| *x = 0.0);
+    st.v[k][0] = v;
+    let moved = sticking(&st);
+    for corner in moved.chunks(3) {
+        let d = corner.iter().map(|x| x * x).sum::<f64>().sqrt();
+        assert!(
+            (d - v * dt / 2.0).abs() < 1e-9,
+            "{d} against {}",
+            v * dt / 2.0
+        );
+    }
 }
 
 /// A step with the box at rest: standing, one foot lifted, set down again.
