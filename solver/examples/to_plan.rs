@@ -36,6 +36,10 @@ fn main() {
     if let Some(n) = std::env::var("KNOTS").ok().and_then(|v| v.parse().ok()) {
         settings.knots_per_mode = n;
     }
+    // T_MAX=s sets the longest mode.
+    if let Some(t) = std::env::var("T_MAX").ok().and_then(|v| v.parse().ok()) {
+        settings.t_max = t;
+    }
     // STICKING=0 leaves out the sticking rows (for comparison).
     settings.sticking = std::env::var("STICKING").map_or(true, |v| v != "0");
     let ik_settings = solver::ik::Settings::default();

@@ -110,9 +110,10 @@ pub struct Problem<'a> {
     pub modes: usize,
     /// Force points per knot.
     pub forces: Vec<Vec<ForcePoint>>,
-    /// Per interval, the robot contacts one phase pins on a fixed face at both of its knots:
-    /// (channel, model contact frame, sole). They must not move between the knots either.
-    pub pinned: Vec<Vec<(usize, usize, bool)>>,
+    /// Per interval, the robot contacts one phase pins at both of its knots: (channel, model
+    /// contact frame, sole, the movable slot holding the face or `None` for a fixed one).
+    /// They must not move between the knots either.
+    pub pinned: Vec<Vec<(usize, usize, bool, Option<usize>)>>,
     /// First TO-dynamics variable (after the kinematic ones).
     dyn_offset: usize,
     /// Dynamics variables per knot.
@@ -197,15 +198,12 @@ impl<'a> Problem<'a> {
                             ChannelKind::Object(_) => return None,
                         };
                         let env_id = layout.phases[ph].value.env_id()?;
-                        // On a movable object the contact moves with it (not covered here).
-                        if kin.face(env_id)?.slot.is_some() {
-                            return None;
-                        }
+                        let holder = kin.face(env_id)?.slot;
                         let contact = model
                             .contacts
                             .iter()
                             .position(|f| f.channel == scene.channels[c].name)?;
-                        Some((c, contact, sole))
+                        Some((c, contact, sole, holder))
                     })
                     .collect()
             })
@@ -575,7 +573,7 @@ impl<'a> Problem<'a> {
     fn pinned_points(&self, k: usize, q: &[f64], data: &mut Data, out: &mut Vec<Vec3>) {
         let model = self.kin.model;
         robots::forward_kinematics(model, data, q);
-        for &(_, contact, sole) in &self.pinned[k] {
+        for &(_, contact, sole, _) in &self.pinned[k] {
             let c = &model.contacts[contact];
             if sole {
                 out.extend(c.corners(&data.body_pose[c.body]).into_iter().take(3));
@@ -585,24 +583,45 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// `p(q_k ⊕ δ) − p(q_k)` for the pinned points `p` of interval `k`, flattened.
-    fn pinned_residual(
-        &self,
-        k: usize,
-        qk: &[f64],
-        delta: &[f64],
-        ws: &mut Workspace,
-        out: &mut Vec<f64>,
-    ) {
+    /// For every pinned point of interval `k`: where it is at the interval's midpoint less
+    /// where it is at knot `k`, in the frame of what holds its face (the world, or the
+    /// movable object, whose midpoint pose follows the TO's trapezoid), flattened.
+    fn sticking_residual(&self, st: &State, k: usize, ws: &mut Workspace, out: &mut Vec<f64>) {
         let model = self.kin.model;
-        let (mut at, mut mid) = (Vec::new(), Vec::new());
-        self.pinned_points(k, qk, &mut ws.data, &mut at);
+        let dt = self.dt(st, k);
+        let tau = 0.5 * dt;
+        let (v, a) = (&st.v[k], &st.a[k]);
+        let delta: Vec<f64> = (0..model.nv)
+            .map(|j| v[j] * tau + 0.5 * a[j] * tau * tau)
+            .collect();
         let mut q = vec![0.0; model.nq];
-        robots::config::integrate(model, qk, delta, &mut q);
+        robots::config::integrate(model, &st.kin.q[k], &delta, &mut q);
+        let (mut at, mut mid) = (Vec::new(), Vec::new());
+        self.pinned_points(k, &st.kin.q[k], &mut ws.data, &mut at);
         self.pinned_points(k, &q, &mut ws.data, &mut mid);
+        // A point in the frame of an upright object pose (x, y, z, yaw).
+        let local = |o: &[f64; 4], p: &Vec3| {
+            let rel = p - v3_of(o);
+            let (sn, cs) = o[3].sin_cos();
+            Vec3::new(cs * rel.x + sn * rel.y, -sn * rel.x + cs * rel.y, rel.z)
+        };
         out.clear();
-        for (a, b) in at.iter().zip(&mid) {
-            out.extend((b - a).iter());
+        let mut points = at.iter().zip(&mid);
+        for &(_, _, sole, holder) in &self.pinned[k] {
+            for (p0, pm) in points.by_ref().take(if sole { 3 } else { 1 }) {
+                let d = match holder {
+                    None => pm - p0,
+                    Some(s) => {
+                        let o0 = st.kin.obj[k][s];
+                        let (w0, w1) = (st.w[k][s], st.w[k + 1][s]);
+                        let om: [f64; 4] = std::array::from_fn(|d| {
+                            o0[d] + w0[d] * tau + (w1[d] - w0[d]) * tau * tau / (2.0 * dt)
+                        });
+                        local(&om, pm) - local(&o0, p0)
+                    }
+                };
+                out.extend(d.iter());
+            }
         }
     }
 
@@ -610,6 +629,7 @@ impl<'a> Problem<'a> {
     /// at the interval's midpoint too. With the kinematic rows pinning it at both knots and
     /// the motion quadratic in τ between them, the point then stays put through the
     /// interval to first order (its velocity and acceleration along the contact vanish).
+    /// Gradients by forward differences over the interval's variables.
     fn sticking_rows(
         &self,
         st: &State,
@@ -623,58 +643,54 @@ impl<'a> Problem<'a> {
         }
         let model = self.kin.model;
         let nv = model.nv;
-        let tau = 0.5 * self.dt(st, k);
-        let (v, a) = (&st.v[k], &st.a[k]);
-        let delta: Vec<f64> = (0..nv)
-            .map(|j| v[j] * tau + 0.5 * a[j] * tau * tau)
-            .collect();
-        let qk = &st.kin.q[k];
         let mut base = Vec::new();
-        self.pinned_residual(k, qk, &delta, ws, &mut base);
+        self.sticking_residual(st, k, ws, &mut base);
         let mut jac: Vec<Vec<(usize, f64)>> = vec![Vec::new(); base.len()];
         if with_jac {
             let h = 1e-6;
             let mut out = Vec::new();
-            let mut e = vec![0.0; nv];
-            let mut q = vec![0.0; model.nq];
-            // ∂τ/∂T of the mode's duration T (τ = T / (2 N)).
-            let dtau = 0.5 / self.per_mode as f64;
-            let mut d_t = vec![0.0; base.len()];
-            for j in 0..nv {
-                // Along δ: through v (·τ), a (·τ²/2) and τ itself (·(v + a τ)).
-                let mut dj = delta.clone();
-                dj[j] += h;
-                self.pinned_residual(k, qk, &dj, ws, &mut out);
-                let along = v[j] + a[j] * tau;
+            let mut t = st.clone();
+            let push = |jac: &mut Vec<Vec<(usize, f64)>>, var: usize, out: &[f64]| {
                 for (r, (&o, &b)) in out.iter().zip(&base).enumerate() {
                     let g = (o - b) / h;
                     if g.abs() > 1e-9 {
-                        jac[r].push((self.v_var(k, j), g * tau));
-                        jac[r].push((self.a_var(k, j), g * 0.5 * tau * tau));
+                        jac[r].push((var, g));
                     }
-                    d_t[r] += g * along * dtau;
                 }
-                // Along q_k, with δ applied at the moved knot.
+            };
+            let mut e = vec![0.0; nv];
+            for j in 0..nv {
                 e.iter_mut().for_each(|x| *x = 0.0);
                 e[j] = h;
-                robots::config::integrate(model, qk, &e, &mut q);
-                self.pinned_residual(k, &q, &delta, ws, &mut out);
-                for (r, (&o, &b)) in out.iter().zip(&base).enumerate() {
-                    let g = (o - b) / h;
-                    if g.abs() > 1e-9 {
-                        jac[r].push((self.kin.vars.robot(k, j), g));
-                    }
+                robots::config::integrate(model, &st.kin.q[k], &e, &mut t.kin.q[k]);
+                self.sticking_residual(&t, k, ws, &mut out);
+                push(&mut jac, self.kin.vars.robot(k, j), &out);
+            }
+            t.kin.q[k].copy_from_slice(&st.kin.q[k]);
+            let mut local: Vec<usize> = (0..nv)
+                .flat_map(|j| [self.v_var(k, j), self.a_var(k, j)])
+                .collect();
+            local.push(self.t_var(self.kin.layout.knots[k].mode));
+            let mut slots: Vec<usize> = self.pinned[k].iter().filter_map(|x| x.3).collect();
+            slots.dedup();
+            for s in slots {
+                for d in 0..4 {
+                    local.extend([
+                        self.kin.vars.object(k, s, d),
+                        self.w_var(k, s, d),
+                        self.w_var(k + 1, s, d),
+                    ]);
                 }
             }
-            let tv = self.t_var(self.kin.layout.knots[k].mode);
-            for (r, g) in d_t.into_iter().enumerate() {
-                if g.abs() > 1e-9 {
-                    jac[r].push((tv, g));
-                }
+            for var in local {
+                self.nudge(&mut t, k, var, h);
+                self.sticking_residual(&t, k, ws, &mut out);
+                push(&mut jac, var, &out);
+                self.nudge(&mut t, k, var, -h);
             }
         }
         let mut r = 0;
-        for &(channel, _, sole) in &self.pinned[k] {
+        for &(channel, _, sole, _) in &self.pinned[k] {
             for _ in 0..if sole { 9 } else { 3 } {
                 rows.push(Row {
                     value: base[r],
@@ -1010,7 +1026,7 @@ fn v3_of(p: &[f64; 4]) -> Vec3 {
 
 /// The value of channel `c` inside `mode` (the switch knot carries both modes' contacts; the
 /// forces follow the mode's own).
-fn mode_value(kin: &Kinematic, mode: usize, k: usize, c: usize) -> ContactValue {
+pub(crate) fn mode_value(kin: &Kinematic, mode: usize, k: usize, c: usize) -> ContactValue {
     kin.layout
         .knots
         .iter()

@@ -285,22 +285,6 @@ pub fn contact_drift(p: &Problem, tr: &Trajectory) -> Option<Drift> {
             Some((c, slot, model.contact_for_channel(&ch.name)?))
         })
         .collect();
-    // Each mode's contact values, from its interior knots (a switch knot merges two modes').
-    let layout = &p.kin.layout;
-    let modes = layout.knots.iter().map(|k| k.mode + 1).max().unwrap_or(0);
-    let values: Vec<&[scenes::ContactValue]> = (0..modes)
-        .map(|m| {
-            let of_mode = |k: &&crate::ik::plan::Knot| k.mode == m;
-            let interior = layout
-                .knots
-                .iter()
-                .filter(of_mode)
-                .find(|k| k.kind == crate::ik::plan::KnotKind::Interior);
-            interior
-                .or_else(|| layout.knots.iter().find(of_mode))
-                .map_or(&[][..], |k| &k.values[..])
-        })
-        .collect();
     let mut data = robots::Data::new(model);
     let mut q = vec![0.0; model.nq];
     // Per contact: the phase's feature and where the point was at its first frame.
@@ -314,10 +298,7 @@ pub fn contact_drift(p: &Problem, tr: &Trajectory) -> Option<Drift> {
         }
         robots::forward_kinematics(model, &mut data, &q);
         for (i, &(c, slot, frame)) in contacts.iter().enumerate() {
-            let env = values
-                .get(f.mode)
-                .and_then(|v| v.get(c))
-                .and_then(|v| v.env_id());
+            let env = super::problem::mode_value(&p.kin, f.mode, 0, c).env_id();
             let (Some(env), true) = (env, f.contact[slot]) else {
                 held[i] = None;
                 continue;

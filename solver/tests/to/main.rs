@@ -399,6 +399,64 @@ fn sticking_rows_read_a_contact_moving_between_knots() {
     }
 }
 
+/// Palms on a held box stick in the box's frame: carried bodily forward at 0.2 m/s through an
+/// interval of the lift, the robot's palms read v·dt/2 against a box at rest, and nothing
+/// once the box moves along with them.
+#[test]
+fn palms_stick_in_the_frame_of_the_object_they_hold() {
+    let t = task("parkour_pick_place_2/default/place_box_on_table");
+    let model = robots::g1::model();
+    let (problem, mut st) = warm_start(&t, &model, 5);
+    let palms: Vec<usize> = ["left_ee", "right_ee"]
+        .iter()
+        .map(|n| t.scene.channel_index(n).expect("palm"))
+        .collect();
+    // An interval of the last mode, where the palms hold the lifted box.
+    let k = (0..problem.pinned.len())
+        .rev()
+        .find(|&k| problem.pinned[k].iter().filter(|x| x.3.is_some()).count() == 2)
+        .expect("an interval with both palms on the box");
+    let palm_rows = |st: &solver::to::problem::State| -> Vec<f64> {
+        let (rows, _) = solver::sqp::Nlp::values(&problem, st).expect("values");
+        rows.iter()
+            .filter(|r| {
+                r.label.knot == k
+                    && r.label.what == solver::ik::What::Dynamics("sticking")
+                    && r.label.channel.is_some_and(|c| palms.contains(&c))
+            })
+            .map(|r| r.value)
+            .collect()
+    };
+    let (v, dt) = (0.2, problem.dt(&st, k));
+    st.v[k].iter_mut().for_each(|x| *x = 0.0);
+    st.a[k].iter_mut().for_each(|x| *x = 0.0);
+    st.v[k][0] = v;
+    for s in 0..st.w[k].len() {
+        st.w[k][s] = [0.0; 4];
+        st.w[k + 1][s] = [0.0; 4];
+    }
+    let against_rest = palm_rows(&st);
+    assert_eq!(against_rest.len(), 6, "a palm's origin each");
+    for palm in against_rest.chunks(3) {
+        let d = palm.iter().map(|x| x * x).sum::<f64>().sqrt();
+        assert!(
+            (d - v * dt / 2.0).abs() < 1e-9,
+            "{d} against {}",
+            v * dt / 2.0
+        );
+    }
+    // The box moving with the palms: the same world displacement as the pelvis's.
+    let q = &st.kin.q[k];
+    let r = robots::spatial::quat_wxyz_to_matrix(q[3], q[4], q[5], q[6]);
+    let along = r * Vec3::new(v, 0.0, 0.0);
+    for s in 0..st.w[k].len() {
+        st.w[k][s] = [along.x, along.y, along.z, 0.0];
+        st.w[k + 1][s] = st.w[k][s];
+    }
+    let carried = palm_rows(&st);
+    assert!(carried.iter().all(|x| x.abs() < 1e-9), "{carried:?}");
+}
+
 /// A step with the box at rest: standing, one foot lifted, set down again.
 #[test]
 fn a_step_converges_and_its_physics_holds() {
