@@ -68,6 +68,19 @@ pub struct ForcePoint {
     pub offset: usize,
 }
 
+/// A robot contact that one phase pins at both knots of an interval.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Pinned {
+    /// The channel.
+    pub channel: usize,
+    /// Index into the model's contact frames.
+    pub contact: usize,
+    /// A sole (a flat contact) rather than a palm (a point).
+    pub sole: bool,
+    /// The movable slot holding the touched face, `None` for a fixed face.
+    pub holder: Option<usize>,
+}
+
 /// The TO iterate.
 #[derive(Clone, Debug)]
 pub struct State {
@@ -110,10 +123,9 @@ pub struct Problem<'a> {
     pub modes: usize,
     /// Force points per knot.
     pub forces: Vec<Vec<ForcePoint>>,
-    /// Per interval, the robot contacts one phase pins at both of its knots: (channel, model
-    /// contact frame, sole, the movable slot holding the face or `None` for a fixed one).
-    /// They must not move between the knots either.
-    pub pinned: Vec<Vec<(usize, usize, bool, Option<usize>)>>,
+    /// Per interval, the robot contacts one phase pins at both of its knots. They must not
+    /// move between the knots either.
+    pub pinned: Vec<Vec<Pinned>>,
     /// First TO-dynamics variable (after the kinematic ones).
     dyn_offset: usize,
     /// Dynamics variables per knot.
@@ -203,7 +215,12 @@ impl<'a> Problem<'a> {
                             .contacts
                             .iter()
                             .position(|f| f.channel == scene.channels[c].name)?;
-                        Some((c, contact, sole, holder))
+                        Some(Pinned {
+                            channel: c,
+                            contact,
+                            sole,
+                            holder,
+                        })
                     })
                     .collect()
             })
@@ -573,9 +590,9 @@ impl<'a> Problem<'a> {
     fn pinned_points(&self, k: usize, q: &[f64], data: &mut Data, out: &mut Vec<Vec3>) {
         let model = self.kin.model;
         robots::forward_kinematics(model, data, q);
-        for &(_, contact, sole, _) in &self.pinned[k] {
-            let c = &model.contacts[contact];
-            if sole {
+        for pin in &self.pinned[k] {
+            let c = &model.contacts[pin.contact];
+            if pin.sole {
                 out.extend(c.corners(&data.body_pose[c.body]).into_iter().take(3));
             } else {
                 out.push(c.world_pose(&data.body_pose[c.body]).trans);
@@ -607,9 +624,9 @@ impl<'a> Problem<'a> {
         };
         out.clear();
         let mut points = at.iter().zip(&mid);
-        for &(_, _, sole, holder) in &self.pinned[k] {
-            for (p0, pm) in points.by_ref().take(if sole { 3 } else { 1 }) {
-                let d = match holder {
+        for pin in &self.pinned[k] {
+            for (p0, pm) in points.by_ref().take(if pin.sole { 3 } else { 1 }) {
+                let d = match pin.holder {
                     None => pm - p0,
                     Some(s) => {
                         let o0 = st.kin.obj[k][s];
@@ -671,7 +688,8 @@ impl<'a> Problem<'a> {
                 .flat_map(|j| [self.v_var(k, j), self.a_var(k, j)])
                 .collect();
             local.push(self.t_var(self.kin.layout.knots[k].mode));
-            let mut slots: Vec<usize> = self.pinned[k].iter().filter_map(|x| x.3).collect();
+            let mut slots: Vec<usize> = self.pinned[k].iter().filter_map(|x| x.holder).collect();
+            slots.sort_unstable();
             slots.dedup();
             for s in slots {
                 for d in 0..4 {
@@ -690,15 +708,15 @@ impl<'a> Problem<'a> {
             }
         }
         let mut r = 0;
-        for &(channel, _, sole, _) in &self.pinned[k] {
-            for _ in 0..if sole { 9 } else { 3 } {
+        for pin in &self.pinned[k] {
+            for _ in 0..if pin.sole { 9 } else { 3 } {
                 rows.push(Row {
                     value: base[r],
                     jac: std::mem::take(&mut jac[r]),
                     eq: true,
                     label: Label {
                         knot: k,
-                        channel: Some(channel),
+                        channel: Some(pin.channel),
                         env_id: None,
                         what: What::Dynamics("sticking"),
                     },

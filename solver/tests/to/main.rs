@@ -414,7 +414,13 @@ fn palms_stick_in_the_frame_of_the_object_they_hold() {
     // An interval of the last mode, where the palms hold the lifted box.
     let k = (0..problem.pinned.len())
         .rev()
-        .find(|&k| problem.pinned[k].iter().filter(|x| x.3.is_some()).count() == 2)
+        .find(|&k| {
+            problem.pinned[k]
+                .iter()
+                .filter(|x| x.holder.is_some())
+                .count()
+                == 2
+        })
         .expect("an interval with both palms on the box");
     let palm_rows = |st: &solver::to::problem::State| -> Vec<f64> {
         let (rows, _) = solver::sqp::Nlp::values(&problem, st).expect("values");
