@@ -313,8 +313,10 @@ pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
             ))
         })
         .collect();
+    // Contact flags are stored as booleans and summarised as 0/1 floats, one per channel.
+    let contact_width = frames::CONTACTS.len();
     let mut contact_stat = Stat {
-        shape: vec![4],
+        shape: vec![contact_width],
         ..Stat::default()
     };
     let mut written: Vec<PathBuf> = Vec::new();
@@ -380,7 +382,7 @@ pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
                     .flatten()
                     .map(|&x| f64::from(u8::from(x)))
                     .collect();
-                contact_stat.add(&flat, 4);
+                contact_stat.add(&flat, contact_width);
                 seen += part.num_rows() as i64;
                 if let Some(o) = out.as_mut() {
                     o.write(&part)?;

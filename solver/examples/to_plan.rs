@@ -69,6 +69,23 @@ fn main() {
             eprintln!("  durations {:?}", st.t);
         }
     }
+    // WORST=1 also solves the problem directly and prints the rows violated at the end.
+    if std::env::var_os("WORST").is_some()
+        && let Ok((p, st)) = solver::to::setup(&task.scene, &model, &plan, targets, &ik, &settings)
+    {
+        let out = solver::sqp::solve(&p, st, &settings.sqp);
+        let (mut rows, _) = solver::sqp::Nlp::values(&p, &out.state).unwrap_or_default();
+        rows.sort_by(|a, b| b.violation().total_cmp(&a.violation()));
+        eprintln!(
+            "  solved: {:?} after {} iterations",
+            out.status, out.info.iterations
+        );
+        for r in rows.iter().take(12) {
+            eprintln!("  end violates by {:.4}: {:?}", r.violation(), r.label);
+        }
+        eprintln!("  durations {:.2?}", out.state.t);
+        return;
+    }
     match solver::to::optimize(&task.scene, &model, &plan, targets, &ik, &settings) {
         Ok(r) => eprintln!(
             "to: converged {} status {:?} cost {:.4} residual {:.4} jerk {:.4} iterations {} max violation {:.2e} contact drift {:.4} m knots {} vars {} in {:.2} s, {} frames\n  durations {:.2?}\n  {}",

@@ -26,6 +26,17 @@ use super::Settings;
 /// A joint whose peak inside an interval comes within this of a limit (rad) gets a row.
 const INTERVAL_LIMIT_NEAR: f64 = 0.05;
 
+/// Appends to each row of `jac` the forward difference `(out − base) / h` for `var`,
+/// leaving out entries too small to matter.
+fn push_differences(jac: &mut [Vec<(usize, f64)>], var: usize, out: &[f64], base: &[f64], h: f64) {
+    for (r, (&o, &b)) in out.iter().zip(base).enumerate() {
+        let d = (o - b) / h;
+        if d.abs() > 1e-9 {
+            jac[r].push((var, d));
+        }
+    }
+}
+
 /// Gravity, m/s².
 pub const GRAVITY: f64 = 9.81;
 
@@ -475,12 +486,7 @@ impl<'a> Problem<'a> {
         let mut jac: Vec<Vec<(usize, f64)>> = vec![Vec::new(); base.len()];
         let h = 1e-6;
         let push = |jac: &mut Vec<Vec<(usize, f64)>>, var: usize, out: &[f64], base: &[f64]| {
-            for (r, (&o, &b)) in out.iter().zip(base).enumerate() {
-                let d = (o - b) / h;
-                if d.abs() > 1e-9 {
-                    jac[r].push((var, d));
-                }
-            }
+            push_differences(jac, var, out, base, h)
         };
         let mut map_base = Vec::new();
         self.map_residual(st, k, &ki, &mut map_base);
@@ -668,12 +674,7 @@ impl<'a> Problem<'a> {
             let mut out = Vec::new();
             let mut t = st.clone();
             let push = |jac: &mut Vec<Vec<(usize, f64)>>, var: usize, out: &[f64]| {
-                for (r, (&o, &b)) in out.iter().zip(&base).enumerate() {
-                    let g = (o - b) / h;
-                    if g.abs() > 1e-9 {
-                        jac[r].push((var, g));
-                    }
-                }
+                push_differences(jac, var, out, &base, h)
             };
             let mut e = vec![0.0; nv];
             for j in 0..nv {

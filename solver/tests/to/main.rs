@@ -527,3 +527,33 @@ fn lifting_the_box_converges_and_its_physics_holds() {
         weight * span
     );
 }
+
+/// A whole reference plan: two steps, the grasp, the lift, ten steps carrying the box across
+/// the room, the place on the far table and the release (29 modes, 117 knots). Every frame's
+/// physics is re-evaluated, and the box ends resting on the far table near the goal's point.
+#[test]
+fn the_long_carry_converges_and_its_physics_holds() {
+    let t = task("long_distance_pick_place/default/box_on_far_table");
+    let model = robots::g1::model();
+    let p = plan(&t, "long_distance_pick_place.py", usize::MAX);
+    assert_eq!(p.modes.len(), 29);
+    let r = optimize(&t, &p, &model);
+    reevaluate(&t, &p, &model, &r);
+    let box_o = t.scene.object_index("box").expect("box");
+    let s = movables(&t).iter().position(|&o| o == box_o).expect("slot");
+    let table = t.scene.object_index("table").expect("table");
+    let top = t.scene.objects[table].top_z();
+    let end = r.trajectory.frames.last().expect("frames").object_pos[s];
+    let half = t.scene.objects[box_o].xyz[2] - t.scene.objects[box_o].bottom_z();
+    assert!(
+        (end[2] - half - top).abs() < 0.01,
+        "the box ends at z {} on a top at {top}",
+        end[2]
+    );
+    let Some(scenes::scene::Target::ObjectXyz { xyz, .. }) = t.goal().targets.first() else {
+        panic!("the goal has a point for the box");
+    };
+    let off = (v3(end) - v3(*xyz)).norm();
+    eprintln!("the box ends {off:.3} m from the goal's point");
+    assert!(off < 0.1, "the box ends {off} m from the goal's point");
+}
