@@ -10,6 +10,7 @@ use scenes::{SceneLibrary, TaskId};
 
 /// (task, fixture): the kinematically feasible reference plans.
 const PLANS: &[(&str, &str)] = &[
+    ("banana/default/grasp_banana", "banana.py"),
     (
         "parkour_pick_place_2/default/place_box_on_table",
         "parkour_pick_place_2.py",
