@@ -24,6 +24,8 @@ pub struct NodeRow {
     pub parent: Option<u64>,
     /// Second parent of a crossover.
     pub other_parent: Option<u64>,
+    /// The earlier node with the same program, whose evaluation this one reuses.
+    pub repeat_of: Option<u64>,
     /// Inspirations shown, best last.
     pub inspirations: Vec<u64>,
     /// Island now.
@@ -88,6 +90,7 @@ fn schema() -> Schema {
         Field::new("node_id", DataType::UInt64, false),
         Field::new("parent", DataType::Int64, true),
         Field::new("other_parent", DataType::Int64, true),
+        Field::new("repeat_of", DataType::Int64, true),
         list("inspirations", DataType::UInt64),
         Field::new("island", DataType::UInt32, false),
         Field::new("born_on", DataType::UInt32, false),
@@ -154,6 +157,7 @@ pub fn batch(rows: &[NodeRow]) -> Result<RecordBatch, String> {
         )),
         ids(rows, |r| r.parent),
         ids(rows, |r| r.other_parent),
+        ids(rows, |r| r.repeat_of),
         {
             let mut b = ListBuilder::new(UInt64Builder::new());
             for r in rows {
@@ -266,6 +270,7 @@ mod tests {
             node_id: id,
             parent,
             other_parent: None,
+            repeat_of: None,
             inspirations: vec![0, 1],
             island: 0,
             born_on: 0,

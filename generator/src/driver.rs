@@ -163,7 +163,7 @@ pub fn run(task: &Task, o: &SearchOptions) -> Result<(State, Summary), DriverErr
         // batch leaves a state to resume.
         save(&state).map_err(SearchError::Checkpoint)?;
         let show = |t: &crate::search::tree::Tree| {
-            let children = t.children();
+            let children = t.evaluated();
             let valid = t.nodes.iter().filter(|n| n.valid).count();
             let feasible = t
                 .nodes

@@ -182,17 +182,7 @@ pub fn score_ik(
             report.feedback
         )
     } else {
-        let src = report
-            .failed_mode
-            .and_then(|m| plan.sources.get(m))
-            .map(|s| {
-                format!(
-                    " (mode {} comes from {})",
-                    report.failed_mode.unwrap_or(0),
-                    s.describe()
-                )
-            })
-            .unwrap_or_default();
+        let src = source_note(plan, report.failed_mode);
         format!("band ik (score {score:.2}): {}{src}", report.feedback)
     };
     (
@@ -204,6 +194,14 @@ pub fn score_ik(
         },
         Some(report),
     )
+}
+
+/// " (mode M comes from walk at line L)": the program line behind a failing mode, so that
+/// feedback points a repair at the line to change.
+fn source_note(plan: &ContactPlan, mode: Option<usize>) -> String {
+    mode.and_then(|m| Some((m, plan.sources.get(m)?)))
+        .map(|(m, s)| format!(" (mode {m} comes from {})", s.describe()))
+        .unwrap_or_default()
 }
 
 /// J_ref of DESIGN.md section 7: the TO cost that scores 2.5.
@@ -246,8 +244,9 @@ pub fn score_to(
     } else {
         (2.0, Band::To)
     };
+    let src = source_note(plan, report.failed_mode);
     let feedback = format!(
-        "band {} (score {score:.3}): {} {}",
+        "band {} (score {score:.3}): {} {}{src}",
         band.name(),
         ik.feedback,
         report.feedback
@@ -352,4 +351,52 @@ pub fn knots_json(model: &robots::Model, report: &solver::ik::Report) -> serde_j
         "modes": report.modes,
         "knots": knots,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use scenes::program::{Limits, evaluate};
+    use scenes::{SceneLibrary, TaskId};
+
+    #[test]
+    fn a_to_that_stops_short_names_the_mode_and_the_line_it_comes_from() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/scenes");
+        let lib = SceneLibrary::with_dirs(&[dir]).expect("fixture scenes");
+        let id = TaskId::parse("step_forward/default/stand_forward").expect("id");
+        let task = lib.task(&id).expect("task");
+        // The program's walk is on line 4; every mode after the first comes from it.
+        let src = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../tests/fixtures/plans/step_forward.py"
+        ))
+        .expect("fixture plan");
+        let model = robots::g1::model();
+        let ev = score_rules(
+            &task,
+            evaluate(&task.scene, &src, &Limits::default()).map(|(p, _)| p),
+        );
+        let (ev, ik) = score_ik(&task, &model, ev, &solver::ik::Settings::default());
+        let ik = ik.expect("the check ran");
+        assert!(ik.feasible, "{}", ev.feedback);
+        // One SQP iteration leaves the rows violated.
+        let mut settings = solver::to::Settings::default();
+        settings.sqp.max_iter = 1;
+        let (ev, to) = score_to(&task, &model, ev, &ik, &settings);
+        let to = to.expect("the TO ran");
+        assert!(!to.converged);
+        let m = to.failed_mode.expect("a mode blamed");
+        assert!(m >= 1, "{m}");
+        assert!(
+            ev.feedback
+                .contains(&format!("(mode {m} comes from walk(plan, 2) at line 4")),
+            "{}",
+            ev.feedback
+        );
+        assert!(
+            ev.feedback.contains(&format!("in mode {m}, violated by")),
+            "{}",
+            ev.feedback
+        );
+    }
 }

@@ -61,6 +61,13 @@ impl Se3 {
         self.rot * p + self.trans
     }
 
+    /// Maps a point of the parent frame into the child frame, `rotᵀ (p − trans)`, without
+    /// forming the inverse (Pinocchio's `actInv`).
+    #[inline]
+    pub fn act_inv_point(&self, p: &Vec3) -> Vec3 {
+        self.rot.tr_mul(&(p - self.trans))
+    }
+
     /// The rotation as a unit quaternion.
     pub fn quaternion(&self) -> UnitQuaternion<f64> {
         UnitQuaternion::from_matrix_eps(&self.rot, 1e-15, 100, UnitQuaternion::identity())
@@ -168,6 +175,18 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn act_inv_point_undoes_act_point_as_the_inverse_does() {
+        let m = Se3::from_xyz_rpy([0.3, -1.2, 0.8], [0.4, -0.7, 2.1]);
+        let p = Vec3::new(0.05, 0.9, -0.4);
+        let back = m.act_inv_point(&m.act_point(&p));
+        assert!((back - p).norm() < 1e-15, "{back}");
+        let via_inverse = m.inverse().act_point(&p);
+        assert!((m.act_inv_point(&p) - via_inverse).norm() < 1e-15);
+        // Not the forward map.
+        assert!((m.act_inv_point(&p) - m.act_point(&p)).norm() > 0.1);
+    }
 
     #[test]
     fn sin_cos_agrees_with_the_standard_library() {

@@ -69,7 +69,8 @@ fn main() {
             eprintln!("  durations {:?}", st.t);
         }
     }
-    // WORST=1 also solves the problem directly and prints the rows violated at the end.
+    // WORST=1 solves the problem directly instead of through `optimize`, and prints the rows
+    // still violated at the end (no report: no drift, no `converged`, no trajectory).
     if std::env::var_os("WORST").is_some()
         && let Ok((p, st)) = solver::to::setup(&task.scene, &model, &plan, targets, &ik, &settings)
     {

@@ -43,14 +43,9 @@ fn check_program(task: &str, program: &str, file: &std::path::Path) -> Value {
 }
 
 #[test]
-fn one_feedback_driven_mutation_repairs_the_under_table_and_box_stacking_plans() {
+fn one_feedback_driven_mutation_repairs_the_box_stacking_plan() {
     let b = Builtin::new(SceneLibrary::builtin().expect("scenes"));
-    for task in [
-        "under_table_pick_place/default/box_from_under_table",
-        "box_stacking/default/stack_three",
-    ] {
-        repaired_in_one(&b, task);
-    }
+    repaired_in_one(&b, "box_stacking/default/stack_three");
 }
 
 fn repaired_in_one(b: &Builtin, task: &str) {
@@ -58,8 +53,7 @@ fn repaired_in_one(b: &Builtin, task: &str) {
     let file = std::env::temp_dir().join(format!("md-builtin-{scene}-{}.py", std::process::id()));
     let parent = fenced(&b.answer(&request(task, Purpose::root())).expect("reply")).to_string();
     let v = check_program(task, &parent, &file);
-    // The root stops one step short of the box (under the table; box_b, reached with the
-    // palms twisted).
+    // The root stops one step short of box_b, reached with the palms twisted.
     assert_eq!(v["ik"]["feasible"], false, "{}", v["feedback"]);
     let child = b
         .answer(&request(
@@ -84,7 +78,7 @@ fn repaired_in_one(b: &Builtin, task: &str) {
 }
 
 #[test]
-fn builtin_root_plans_are_kinematically_feasible_on_five_scenes() {
+fn builtin_root_plans_are_kinematically_feasible_on_six_scenes() {
     let lib = SceneLibrary::builtin().expect("scenes");
     let b = Builtin::new(lib.clone());
     let dir = std::env::temp_dir().join(format!("md-builtin-{}", std::process::id()));
@@ -105,8 +99,8 @@ fn builtin_root_plans_are_kinematically_feasible_on_five_scenes() {
     std::fs::remove_dir_all(&dir).ok();
     // The verdicts, for the log (`--nocapture`).
     eprintln!("{}", verdicts.join("\n"));
-    // Measured: parkour_pick_place_1/2, climb_table_box, long_distance_pick_place and
-    // move_through_clutter; banana, box_stacking and under_table_pick_place are left to the
-    // search's mutations.
-    assert!(feasible.len() >= 5, "{feasible:?}\n{}", verdicts.join("\n"));
+    // Measured: parkour_pick_place_1/2, climb_table_box, long_distance_pick_place,
+    // move_through_clutter and under_table_pick_place; banana and box_stacking are left to
+    // the search's mutations.
+    assert!(feasible.len() >= 6, "{feasible:?}\n{}", verdicts.join("\n"));
 }

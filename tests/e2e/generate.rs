@@ -120,7 +120,10 @@ fn a_builtin_sweep_writes_a_dataset_that_pyarrow_reads_and_checks() {
     let episodes = v["episodes"].as_u64().expect("episodes");
     assert!(episodes >= 2, "{v}");
     for u in v["units"].as_array().expect("units") {
-        assert_eq!(u["nodes"], 6);
+        // Six evaluated children, unless the builtin ran out of new programs first (the
+        // scene's start meets its goal, so most rewrites give the root's program back).
+        let nodes = u["nodes"].as_u64().expect("nodes");
+        assert!((1..=6).contains(&nodes), "{u}");
         assert!(u["episodes"].as_u64() <= u["valid"].as_u64(), "{u}");
     }
     for f in [
@@ -159,7 +162,13 @@ fn a_builtin_sweep_writes_a_dataset_that_pyarrow_reads_and_checks() {
     let t = &ins["tasks"][0];
     assert_eq!(t["task"], "step_forward/default/stand_forward");
     assert_eq!(t["searches"], 2);
-    assert_eq!(t["nodes"], 12);
+    let nodes: u64 = v["units"]
+        .as_array()
+        .expect("units")
+        .iter()
+        .map(|u| u["nodes"].as_u64().expect("nodes"))
+        .sum();
+    assert_eq!(t["nodes"].as_u64(), Some(nodes));
     assert!(
         t["distinct_plans"].as_u64() >= Some(1) && t["distinct_plans"].as_u64() <= Some(episodes)
     );

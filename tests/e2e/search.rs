@@ -77,9 +77,14 @@ fn a_builtin_search_finds_kinematically_feasible_plans_and_writes_its_tree() {
     assert_eq!(v["best_score"], 2.0);
     assert!(v["llm_calls"].as_u64().unwrap() >= 6);
     let rows = tree(&out, 1);
-    // Two roots (one per island) and six children, each child's parent an earlier node.
-    assert_eq!(rows.len(), 8);
+    // Two roots (one per island) and six evaluated children, each child's parent an earlier
+    // node; children that repeat an earlier program are kept in the table but not counted.
     assert_eq!(rows.iter().filter(|r| r.2.is_none()).count(), 2);
+    let repeats = (2..rows.len())
+        .filter(|&i| rows[..i].iter().any(|e| e.5 == rows[i].5))
+        .count();
+    assert_eq!(rows.len() - 2 - repeats, 6);
+    assert_eq!(v["repeats"].as_u64(), Some(repeats as u64));
     for (i, r) in rows.iter().enumerate() {
         assert_eq!(r.1, i as u64);
         assert!(r.2.is_none_or(|p| p < r.1));
@@ -113,10 +118,11 @@ fn search_rules(dir: &Path, budget: usize, extra: &[&str]) -> Command {
 #[test]
 fn a_killed_search_resumes_to_the_tree_of_an_uninterrupted_one() {
     let (a, b) = (scratch("whole"), scratch("killed"));
-    let budget = 120;
+    // Within what the builtin proposes at this stage before it runs out of new programs.
+    let budget = 60;
     let whole = search_rules(&a, budget, &[]).output().expect("runs");
     let whole = json_of(&whole);
-    assert_eq!(whole["nodes"], 120);
+    assert_eq!(whole["nodes"], 60);
 
     let mut child = search_rules(&b, budget, &[])
         .stdout(Stdio::null())
@@ -160,7 +166,7 @@ fn a_killed_search_resumes_to_the_tree_of_an_uninterrupted_one() {
             .output()
             .expect("runs"),
     );
-    assert_eq!(resumed["nodes"], 120);
+    assert_eq!(resumed["nodes"], 60);
     assert_eq!(tree(&a, 3), tree(&b, 3));
     for d in [a, b] {
         let _ = std::fs::remove_dir_all(d);
@@ -305,8 +311,11 @@ fn a_search_through_a_faulty_server_survives_and_counts_every_fault() {
 #[test]
 fn a_search_through_the_anthropic_api_sends_the_key_and_never_writes_it() {
     let (_rt, server) = loopback();
-    server.answer_with(|_| {
-        "Plan: walk.\n\n```python\nplan = {ch: list(seq) for ch, seq in get_initial_mode().items()}\n# EVOLVE-BLOCK-START\nwalk(plan, 2)\n# EVOLVE-BLOCK-END\nreturn plan\n```\n".into()
+    // A new walk length per reply: repeats would not count against the budget.
+    let replies = std::sync::atomic::AtomicUsize::new(1);
+    server.answer_with(move |_| {
+        let n = replies.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        format!("Plan: walk.\n\n```python\nplan = {{ch: list(seq) for ch, seq in get_initial_mode().items()}}\n# EVOLVE-BLOCK-START\nwalk(plan, {n})\n# EVOLVE-BLOCK-END\nreturn plan\n```\n")
     });
     let out = scratch("anthropic");
     let key = "sk-ant-test-5f1e9c";
@@ -367,13 +376,17 @@ fn a_search_through_the_example_plugin_uses_its_embeddings() {
     let spec = format!("plugin:{}", lib.display());
     let out = scratch("plugin");
     let v = json_of(&search_cmd(&spec, 2, 4, &out, &[]).output().expect("runs"));
-    assert_eq!(v["nodes"], 4);
     assert_eq!(v["model"], "example-plugin/1");
     assert_eq!(v["embeddings"], "backend");
     // The plugin hands back its parent unchanged: every child copies a node of its island,
-    // so each is rejected, resampled three times, and kept: four calls per node.
+    // so each is rejected, resampled three times, and kept (four calls per child), and each
+    // is a repeat that spends none of the budget. Batches of four such children, as many as
+    // it takes the search to see that the backend has nothing new.
+    assert_eq!(v["nodes"], 0, "{v}");
+    assert_eq!(v["stop"], "exhausted");
     let rows = tree(&out, 2);
-    assert_eq!(rows.len(), 6);
-    assert_eq!(v["llm_calls"], 16, "{v}");
+    assert_eq!(rows.len(), 2 + 4 * 5);
+    assert_eq!(v["repeats"], 4 * 5);
+    assert_eq!(v["llm_calls"], 16 * 5, "{v}");
     let _ = std::fs::remove_dir_all(out);
 }

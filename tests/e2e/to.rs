@@ -98,7 +98,11 @@ fn a_search_to_the_to_stage_finds_valid_nodes_and_their_costs() {
         dir.to_str().unwrap(),
     ]);
     std::fs::remove_dir_all(&dir).ok();
-    assert_eq!(v["nodes"], 4);
+    // The scene's start already meets the goal and standing still scores best, so the
+    // builtin, mutating mostly that root, may run out of new programs before the budget.
+    let nodes = v["nodes"].as_u64().unwrap();
+    assert!((1..=4).contains(&nodes), "{v}");
+    assert!(v["stop"] == "nodes" || v["stop"] == "exhausted", "{v}");
     assert!(v["valid"].as_u64().unwrap() >= 1, "{v}");
     assert!(v["best_score"].as_f64().unwrap() > 2.0);
     assert!(v["best_cost"].as_f64().is_some() && v["first_valid_s"].as_f64().is_some());

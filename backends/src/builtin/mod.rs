@@ -10,7 +10,7 @@ use scenes::{SceneLibrary, TaskId};
 
 use crate::backend::{Backend, BoxFuture, Counters, Error, Event, Stats};
 use crate::types::{Purpose, Request, Response, Usage};
-use mutate::{Rng, mutate};
+use mutate::{Rng, mutate, same_block};
 use planner::{Draft, Planner, Step};
 
 /// The builtin backend's model id.
@@ -57,20 +57,25 @@ impl Builtin {
                 if parent.trim().is_empty() || *parent_score < 1.0 {
                     return Ok(draft().reply(scene));
                 }
+                let changed = |rng: &mut Rng| {
+                    mutate(parent, parent_feedback, rng).map_or_else(
+                        || draft().reply(scene),
+                        |m| format!("Change: {}.\n\n```python\n{}```\n", m.note, m.program),
+                    )
+                };
                 match mutation.as_str() {
                     "full" => {
                         let mut d = draft();
                         jitter(&mut d, &mut rng);
-                        Ok(d.reply(scene))
+                        // A rewrite that gives the parent back proposes nothing new.
+                        if same_block(&d.program(scene), parent) {
+                            Ok(changed(&mut rng))
+                        } else {
+                            Ok(d.reply(scene))
+                        }
                     }
                     "crossover" => Ok(crossover(parent, other.as_deref(), &mut rng)),
-                    _ => {
-                        let m = mutate(parent, parent_feedback, &mut rng);
-                        Ok(m.map_or_else(
-                            || draft().reply(scene),
-                            |m| format!("Change: {}.\n\n```python\n{}```\n", m.note, m.program),
-                        ))
-                    }
+                    _ => Ok(changed(&mut rng)),
                 }
             }
         }
@@ -204,6 +209,29 @@ mod tests {
         assert_eq!(report.len(), 8, "{report:?}");
         // Deterministic: the same request gives the same reply.
         let id = "parkour_pick_place_2/default/place_box_on_table";
+        // A full rewrite of the template plan never hands it back unchanged (a jitter that
+        // happens to vary no walk falls back to a structural change).
+        let task = lib.task(&TaskId::parse(id).expect("id")).expect("task");
+        let template = Planner::new(&task.scene, task.goal())
+            .plan()
+            .program(&task.scene);
+        let mut unchanged_jitters = 0;
+        for seed in 0..20 {
+            let mut d = Planner::new(&task.scene, task.goal()).plan();
+            jitter(&mut d, &mut Rng::new(seed));
+            unchanged_jitters += same_block(&d.program(&task.scene), &template) as usize;
+            let full = Purpose::Propose {
+                mutation: "full".into(),
+                parent: template.clone(),
+                parent_score: 2.0,
+                parent_feedback: "band to (score 2.000): did not converge".into(),
+                other: None,
+            };
+            let r = b.complete(&request(id, full, seed)).await.expect("reply");
+            let child = r.text.split("```python\n").nth(1).expect("fence");
+            assert!(!same_block(child, &template), "seed {seed}: {}", r.text);
+        }
+        assert!(unchanged_jitters > 0, "no seed exercised the fallback");
         let a = b
             .complete(&request(id, Purpose::root(), 3))
             .await

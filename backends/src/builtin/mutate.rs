@@ -35,6 +35,20 @@ fn block(src: &str) -> (Vec<String>, usize, usize) {
     (lines, start, end.max(start))
 }
 
+/// Whether two programs have the same evolve block, line by line, blank lines and
+/// surrounding spaces aside.
+pub fn same_block(a: &str, b: &str) -> bool {
+    let lines = |src: &str| -> Vec<String> {
+        let (l, start, end) = block(src);
+        l[start..end]
+            .iter()
+            .map(|x| x.trim().to_string())
+            .filter(|x| !x.is_empty())
+            .collect()
+    };
+    lines(a) == lines(b)
+}
+
 /// `n` of a `walk(plan, n)` line.
 fn walk_steps(line: &str) -> Option<u32> {
     let t = line.trim();
@@ -78,7 +92,10 @@ pub fn mutate(parent: &str, feedback: &str, rng: &mut Rng) -> Option<Mutation> {
     // "Over its edge": a palm or sole short of the face it is meant to be on; a palm that
     // cannot lie flat with joints at their limits is the body straining to reach from too
     // far (box_stacking's root: one step more and it is flat).
+    // The TO's "reach of left_ee in mode 3, violated by 0.05": a palm short of its place
+    // at the knots (the long carry's root stops one step short of the box).
     let short = f.contains("short")
+        || f.contains("reach of")
         || f.contains("cannot reach")
         || f.contains("out of reach")
         || f.contains("over its edge")
@@ -128,14 +145,15 @@ pub fn mutate(parent: &str, feedback: &str, rng: &mut Rng) -> Option<Mutation> {
         }),
     }
     .or_else(|| {
-        // Nothing of that kind to change: a walk of one more step before the blamed line.
+        // Nothing of that kind to change: a walk of one or two steps before the blamed line.
         let (mut lines, start, _) = block(parent);
         let at = blamed.unwrap_or(start).clamp(start, lines.len());
         let ind = lines.get(at).map_or("", |l| indent(l)).to_string();
-        lines.insert(at, format!("{ind}walk(plan, 1)"));
+        let n = 1 + rng.below(2);
+        lines.insert(at, format!("{ind}walk(plan, {n})"));
         Some(Mutation {
             program: join(&lines),
-            note: format!("one step walked before line {}", at + 1),
+            note: format!("{n} steps walked before line {}", at + 1),
         })
     })
 }
@@ -254,6 +272,20 @@ return plan
             m.program
         );
         assert!(m.note.contains("line 6"), "{}", m.note);
+    }
+
+    #[test]
+    fn a_palm_short_of_its_place_in_the_to_lengthens_the_walk_before_it() {
+        let fb = "band to (score 2.000): The full contact sequence is kinematically feasible (13 modes). The trajectory optimisation did not converge (Infeasible after 90 iterations): reach of left_ee in mode 1, violated by 0.0504. (mode 1 comes from append_mode at line 4)";
+        for seed in 0..8 {
+            let m = mutate(P, fb, &mut Rng::new(seed)).unwrap();
+            assert!(
+                m.program
+                    .contains("# EVOLVE-BLOCK-START\nwalk(plan, 3)\nappend_mode(plan, left_ee"),
+                "{}",
+                m.program
+            );
+        }
     }
 
     #[test]

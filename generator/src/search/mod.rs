@@ -142,7 +142,13 @@ pub enum Stop {
     WallTime,
     /// The cost ceiling is reached.
     Cost,
+    /// `STALE_BATCHES` batches in a row gave only programs already in the tree.
+    Exhausted,
 }
+
+/// Batches in a row of nothing but repeats after which the search stops: the backend has
+/// nothing new to propose from this tree (a deterministic one can run dry).
+pub const STALE_BATCHES: u32 = 5;
 
 /// A search's saved state.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -341,9 +347,12 @@ impl Search {
         let elapsed = |s: &Instant| before + s.elapsed().as_secs_f64();
         state.stop = None;
         let stop = loop {
-            let done = state.tree.children();
+            let done = state.tree.evaluated();
             if done >= self.budget.nodes {
                 break Stop::Nodes;
+            }
+            if state.tree.stale_batches >= STALE_BATCHES {
+                break Stop::Exhausted;
             }
             if self.budget.wall_s.is_some_and(|w| elapsed(&started) >= w) {
                 break Stop::WallTime;
@@ -379,6 +388,7 @@ impl Search {
                 return Err(e);
             }
             let mut stopped = false;
+            let before = state.tree.evaluated();
             for s in slots {
                 match s {
                     Slot::Node(mut node) if !stopped => {
@@ -392,6 +402,11 @@ impl Search {
                 }
             }
             state.tree.batches += 1;
+            state.tree.stale_batches = if state.tree.evaluated() > before {
+                0
+            } else {
+                state.tree.stale_batches + 1
+            };
             state.elapsed_s = elapsed(&started);
             if stopped {
                 state.stop = Some(Stop::Cost);
@@ -745,6 +760,7 @@ impl Run {
                 "the same program as node {}: its evaluation reused",
                 m.id
             ));
+            n.repeat_of = Some(m.id);
             copy_evaluation(&mut n, m);
         } else {
             let cell = {

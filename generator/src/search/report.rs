@@ -12,8 +12,10 @@ use super::tree::Mutation;
 pub struct Summary {
     /// The task.
     pub task: String,
-    /// Evaluated children (roots excluded).
+    /// Evaluated children (roots and repeats excluded).
     pub nodes: usize,
+    /// Children whose program an earlier node already had (not evaluated again).
+    pub repeats: usize,
     /// Valid children (kinematically feasible and the TO converged).
     pub valid: usize,
     /// valid / nodes, percent.
@@ -63,8 +65,9 @@ pub fn summary(state: &State) -> Summary {
     let nodes = &state.tree.nodes;
     let children: Vec<_> = nodes
         .iter()
-        .filter(|n| n.mutation != Mutation::Root)
+        .filter(|n| n.mutation != Mutation::Root && n.repeat_of.is_none())
         .collect();
+    let repeats = nodes.iter().filter(|n| n.repeat_of.is_some()).count();
     let count = children.len();
     let pct = |k: usize| {
         if count == 0 {
@@ -83,6 +86,7 @@ pub fn summary(state: &State) -> Summary {
     Summary {
         task: state.task.clone(),
         nodes: count,
+        repeats,
         valid,
         valid_pct: pct(valid),
         feasible,
@@ -139,6 +143,7 @@ pub fn rows(state: &State, search_id: &str) -> Vec<NodeRow> {
             node_id: n.id as u64,
             parent: n.parent.map(|p| p as u64),
             other_parent: n.other.map(|p| p as u64),
+            repeat_of: n.repeat_of.map(|p| p as u64),
             inspirations: n.inspirations.iter().map(|&i| i as u64).collect(),
             island: n.island as u32,
             born_on: n.born_on as u32,

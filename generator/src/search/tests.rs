@@ -82,7 +82,7 @@ fn the_same_seed_gives_the_same_tree_with_any_number_of_workers() {
     };
     let (a, _) = grow(&search(builtin(), settings.clone(), 24, 1), None);
     let (b, _) = grow(&search(builtin(), settings.clone(), 24, 4), None);
-    assert_eq!(a.tree.children(), 24);
+    assert_eq!(a.tree.evaluated(), 24);
     assert_eq!(timeless(&a.tree), timeless(&b.tree));
     // The tree is a real search: several parents, both islands, more than one mutation type,
     // a migration, and programs that reach the goal band.
@@ -339,11 +339,11 @@ fn backend_faults_are_survived_counted_or_fatal_as_they_should_be() {
                 reason: "truncated body".into(),
             })
         } else {
-            Ok(program("walk(plan, 1)\n"))
+            Ok(program(&format!("walk(plan, {})\n", i / 3 + 1)))
         }
     });
     let (state, _) = grow(&search(flaky, one_island(4), 3, 1), None);
-    assert_eq!(state.tree.children(), 3);
+    assert_eq!(state.tree.evaluated(), 3);
     assert!(
         state.tree.nodes[1]
             .notes
@@ -469,4 +469,64 @@ fn a_resample_that_gives_no_program_keeps_the_rejected_candidate() {
         second.notes
     );
     assert!(second.band != crate::scoring::Band::Program);
+}
+
+#[test]
+fn repeats_spend_no_budget_and_a_backend_that_runs_dry_stops_the_search() {
+    // The three proposals of the first batch (the budget caps it), all from the root, give
+    // the same program; later slots give programs of their own.
+    let b = Scripted::new(|r, _| {
+        let slot = r
+            .tag
+            .split('.')
+            .next()
+            .and_then(|s| s.parse::<usize>().ok())
+            .unwrap_or(0);
+        Ok(match r.purpose {
+            Purpose::Judge => "NOVEL".into(),
+            _ if slot <= 3 => program(LONG),
+            _ => program(&format!("walk(plan, {slot})\n")),
+        })
+    });
+    let s = Settings {
+        batch: 4,
+        ..one_island(11)
+    };
+    let (state, _) = grow(&search(b, s, 3, 2), None);
+    let t = &state.tree;
+    // The first batch evaluates one program and repeats it twice; the second batch is two
+    // proposals, the budget's remainder.
+    assert_eq!((t.children(), t.evaluated()), (5, 3));
+    for n in &t.nodes[2..4] {
+        assert_eq!(n.repeat_of, Some(1), "{:?}", n.notes);
+        assert!(!n.usable());
+        assert!(
+            n.notes
+                .iter()
+                .any(|x| x.contains("proposed in the same batch")),
+            "{:?}",
+            n.notes
+        );
+    }
+    assert!(t.nodes[4..].iter().all(|n| n.repeat_of.is_none()));
+    let sum = report::summary(&state);
+    assert_eq!((sum.nodes, sum.repeats), (3, 2));
+    assert_eq!(state.stop, Some(Stop::Nodes));
+    let rows = report::rows(&state, "s");
+    assert_eq!(rows[3].repeat_of, Some(1));
+
+    // A backend with one program only: it is evaluated once, the rest are repeats that are
+    // never parents, and the search stops after STALE_BATCHES batches of repeats.
+    let dry = Scripted::new(|r, _| {
+        Ok(match r.purpose {
+            Purpose::Judge => "NOVEL".into(),
+            _ => program(LONG),
+        })
+    });
+    let (state, _) = grow(&search(dry, one_island(12), 10, 1), None);
+    let t = &state.tree;
+    assert_eq!(state.stop, Some(Stop::Exhausted));
+    assert_eq!(t.evaluated(), 1);
+    assert_eq!(t.children(), 1 + STALE_BATCHES as usize);
+    assert!(t.nodes.iter().all(|n| n.parent.is_none_or(|p| p <= 1)));
 }

@@ -98,6 +98,11 @@ pub struct Node {
     pub embedding: Vec<f32>,
     /// Wall-clock figures.
     pub clock: Clock,
+    /// The earlier node with the same program, whose evaluation this one reuses. A repeat
+    /// is kept as a record of what the backend proposed, but it is not counted against the
+    /// node budget, in the summary's figures, or as a parent.
+    #[serde(default)]
+    pub repeat_of: Option<usize>,
 }
 
 impl Node {
@@ -136,12 +141,13 @@ impl Node {
             notes: vec![],
             embedding: vec![],
             clock: Clock::default(),
+            repeat_of: None,
         }
     }
 
-    /// Whether the node can be a parent or an inspiration: it has a program and is no root.
+    /// Whether the node can be a parent or an inspiration: it has a program of its own.
     pub fn usable(&self) -> bool {
-        !self.program.is_empty()
+        !self.program.is_empty() && self.repeat_of.is_none()
     }
 }
 
@@ -156,6 +162,9 @@ pub struct Tree {
     pub batches: u64,
     /// Migrations done.
     pub migrations: u32,
+    /// Batches in a row, up to the last, that added no evaluated node (only repeats).
+    #[serde(default)]
+    pub stale_batches: u32,
 }
 
 impl Tree {
@@ -166,6 +175,7 @@ impl Tree {
             islands: islands.max(1),
             batches: 0,
             migrations: 0,
+            stale_batches: 0,
         }
     }
 
@@ -189,11 +199,35 @@ impl Tree {
         self.nodes.iter().filter(|n| n.parent.is_some()).count()
     }
 
-    /// Appends `node` (its id is set here), counts it as its parent's offspring, and migrates
-    /// every `interval` children. Returns the id.
+    /// Children that were evaluated: repeats of an earlier program excluded. The node budget
+    /// counts these.
+    pub fn evaluated(&self) -> usize {
+        self.nodes
+            .iter()
+            .filter(|n| n.parent.is_some() && n.repeat_of.is_none())
+            .count()
+    }
+
+    /// Appends `node` (its id is set here, and `repeat_of` when an earlier node has its
+    /// program), counts it as its parent's offspring, and migrates every `interval`
+    /// children. Returns the id.
     pub fn insert(&mut self, mut node: Node, migration: &Migration, seed: u64) -> usize {
         let id = self.nodes.len();
         node.id = id;
+        // Found here rather than at proposal time, so that a program proposed twice in one
+        // batch (each proposal seeing the same snapshot) is a repeat too.
+        if node.parent.is_some() && node.repeat_of.is_none() && !node.program.is_empty() {
+            node.repeat_of = self
+                .nodes
+                .iter()
+                .find(|m| m.program == node.program)
+                .map(|m| m.id);
+            if let Some(m) = node.repeat_of {
+                node.notes.push(format!(
+                    "the same program as node {m}, proposed in the same batch"
+                ));
+            }
+        }
         if let Some(p) = node.parent
             && let Some(parent) = self.nodes.get_mut(p)
         {
@@ -259,15 +293,17 @@ fn best<'a>(nodes: impl Iterator<Item = &'a Node>) -> Option<&'a Node> {
 pub(crate) mod tests {
     use super::*;
 
-    /// A node with only the fields sampling reads set.
+    /// A node with only the fields sampling reads set, and a program no other node has.
     pub(crate) fn node(island: usize, score: f64, parent: Option<usize>) -> Node {
+        static MADE: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(1);
+        let k = MADE.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let mutation = if parent.is_some() {
             Mutation::Diff
         } else {
             Mutation::Root
         };
         Node {
-            program: "walk(plan, 1)\n".into(),
+            program: format!("walk(plan, {k})\n"),
             score,
             band: Band::Goal,
             ..Node::new(island, parent, mutation, 0, "test".into())

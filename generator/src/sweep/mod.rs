@@ -349,7 +349,12 @@ fn run_unit(o: &SweepOptions, u: &Unit, multi: &MultiProgress) -> Result<UnitRep
     // Distinct valid plans: the cheapest node of each contact-mode sequence (the lowest id
     // among equals), in node order.
     let mut best: BTreeMap<String, (usize, Outcome)> = BTreeMap::new();
-    for n in state.tree.nodes.iter().filter(|n| n.valid) {
+    for n in state
+        .tree
+        .nodes
+        .iter()
+        .filter(|n| n.valid && n.repeat_of.is_none())
+    {
         let held = kept
             .lock()
             .unwrap_or_else(|e| e.into_inner())
@@ -411,11 +416,13 @@ fn run_unit(o: &SweepOptions, u: &Unit, multi: &MultiProgress) -> Result<UnitRep
         )?);
         trajectories.push(&to.trajectory);
     }
+    // Every valid program once: roots too (a scene whose start already meets the goal),
+    // repeats not, as the episodes above count them.
     let valid = state
         .tree
         .nodes
         .iter()
-        .filter(|n| n.valid && n.parent.is_some())
+        .filter(|n| n.valid && n.repeat_of.is_none())
         .count();
     let record = UnitRecord {
         unit: u.index,

@@ -100,6 +100,9 @@ pub struct Report {
     pub contact_drift: f64,
     /// The worst violated row, when not converged.
     pub worst: Option<String>,
+    /// The mode the feedback blames when not converged: the worst row's, or the sliding
+    /// contact's.
+    pub failed_mode: Option<usize>,
     /// Stage durations, s.
     pub durations: Vec<f64>,
     /// Knots of the transcription.
@@ -247,11 +250,16 @@ pub fn optimize(
         .as_ref()
         .filter(|d| out.status == Status::Feasible && d.distance > settings.max_drift);
     let converged = out.status == Status::Feasible && slipping.is_none();
-    let worst = rows
+    let worst_row = rows
         .iter()
         .filter(|r| r.violation() > settings.sqp.tol)
-        .max_by(|a, b| a.violation().total_cmp(&b.violation()))
-        .map(|r| describe(&p, r));
+        .max_by(|a, b| a.violation().total_cmp(&b.violation()));
+    let worst = worst_row.map(|r| describe(&p, r));
+    let failed_mode = match (slipping, converged) {
+        (Some(d), _) => Some(d.mode),
+        (None, false) => worst_row.map(|r| p.kin.layout.knots[r.label.knot].mode),
+        (None, true) => None,
+    };
     let total: f64 = out.state.t.iter().sum();
     let feedback = if let Some(d) = slipping {
         format!(
@@ -282,6 +290,7 @@ pub fn optimize(
         max_violation: out.info.max_violation,
         contact_drift: drift.map_or(0.0, |d| d.distance),
         worst,
+        failed_mode,
         durations: out.state.t.clone(),
         knots: p.knots(),
         variables: sqp::Nlp::n(&p),

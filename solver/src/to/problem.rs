@@ -485,9 +485,6 @@ impl<'a> Problem<'a> {
         self.interval(st, k, &diff, &ki, &mut base);
         let mut jac: Vec<Vec<(usize, f64)>> = vec![Vec::new(); base.len()];
         let h = 1e-6;
-        let push = |jac: &mut Vec<Vec<(usize, f64)>>, var: usize, out: &[f64], base: &[f64]| {
-            push_differences(jac, var, out, base, h)
-        };
         let mut map_base = Vec::new();
         self.map_residual(st, k, &ki, &mut map_base);
         let mut map_jac: Vec<Vec<(usize, f64)>> = vec![Vec::new(); 6];
@@ -505,14 +502,20 @@ impl<'a> Problem<'a> {
                 robots::config::difference(model, &q, qj, &mut dd);
                 self.kinematics(&q, k, &mut ws.data, &mut ws.cm, &mut kp);
                 self.interval(st, k, &dd, &kp, &mut out);
-                push(&mut jac, self.kin.vars.robot(k, j), &out, &base);
+                push_differences(&mut jac, self.kin.vars.robot(k, j), &out, &base, h);
                 self.map_residual(st, k, &kp, &mut map_out);
-                push(&mut map_jac, self.kin.vars.robot(k, j), &map_out, &map_base);
+                push_differences(
+                    &mut map_jac,
+                    self.kin.vars.robot(k, j),
+                    &map_out,
+                    &map_base,
+                    h,
+                );
                 // Knot k + 1's configuration enters through the difference alone.
                 robots::config::integrate(model, qj, &e, &mut q);
                 robots::config::difference(model, qi, &q, &mut dd);
                 self.interval(st, k, &dd, &ki, &mut out);
-                push(&mut jac, self.kin.vars.robot(k + 1, j), &out, &base);
+                push_differences(&mut jac, self.kin.vars.robot(k + 1, j), &out, &base, h);
             }
             // The other local variables: the kinematics do not move.
             let mut t = st.clone();
@@ -534,7 +537,7 @@ impl<'a> Problem<'a> {
             for var in local {
                 self.nudge(&mut t, k, var, h);
                 self.interval(&t, k, &diff, &ki, &mut out);
-                push(&mut jac, var, &out, &base);
+                push_differences(&mut jac, var, &out, &base, h);
                 self.nudge(&mut t, k, var, -h);
             }
             // The map is linear in v and h.
@@ -574,7 +577,7 @@ impl<'a> Problem<'a> {
                     robots::config::integrate(model, qj, &e, &mut q);
                     self.kinematics(&q, k + 1, &mut ws.data, &mut ws.cm, &mut kl);
                     self.map_residual(st, k + 1, &kl, &mut out);
-                    push(&mut lj, self.kin.vars.robot(k + 1, j), &out, &lb);
+                    push_differences(&mut lj, self.kin.vars.robot(k + 1, j), &out, &lb, h);
                 }
                 self.kinematics(qj, k + 1, &mut ws.data, &mut ws.cm, &mut kl);
                 for r in 0..6 {
@@ -623,11 +626,7 @@ impl<'a> Problem<'a> {
         self.pinned_points(k, &st.kin.q[k], &mut ws.data, &mut at);
         self.pinned_points(k, &q, &mut ws.data, &mut mid);
         // A point in the frame of an upright object pose (x, y, z, yaw).
-        let local = |o: &[f64; 4], p: &Vec3| {
-            let rel = p - v3_of(o);
-            let (sn, cs) = o[3].sin_cos();
-            Vec3::new(cs * rel.x + sn * rel.y, -sn * rel.x + cs * rel.y, rel.z)
-        };
+        let local = |o: &[f64; 4], p: &Vec3| object_pose(o).act_inv_point(p);
         out.clear();
         let mut points = at.iter().zip(&mid);
         for pin in &self.pinned[k] {
@@ -673,16 +672,13 @@ impl<'a> Problem<'a> {
             let h = 1e-6;
             let mut out = Vec::new();
             let mut t = st.clone();
-            let push = |jac: &mut Vec<Vec<(usize, f64)>>, var: usize, out: &[f64]| {
-                push_differences(jac, var, out, &base, h)
-            };
             let mut e = vec![0.0; nv];
             for j in 0..nv {
                 e.iter_mut().for_each(|x| *x = 0.0);
                 e[j] = h;
                 robots::config::integrate(model, &st.kin.q[k], &e, &mut t.kin.q[k]);
                 self.sticking_residual(&t, k, ws, &mut out);
-                push(&mut jac, self.kin.vars.robot(k, j), &out);
+                push_differences(&mut jac, self.kin.vars.robot(k, j), &out, &base, h);
             }
             t.kin.q[k].copy_from_slice(&st.kin.q[k]);
             let mut local: Vec<usize> = (0..nv)
@@ -704,7 +700,7 @@ impl<'a> Problem<'a> {
             for var in local {
                 self.nudge(&mut t, k, var, h);
                 self.sticking_residual(&t, k, ws, &mut out);
-                push(&mut jac, var, &out);
+                push_differences(&mut jac, var, &out, &base, h);
                 self.nudge(&mut t, k, var, -h);
             }
         }

@@ -310,9 +310,9 @@ pub fn contact_drift(p: &Problem, tr: &Trajectory) -> Option<Drift> {
                 .and_then(|feat| p.kin.movables.iter().position(|&o| o == feat.object));
             if let Some(s) = holder {
                 let [w, _, _, z] = f.object_quat_wxyz[s];
-                let (sn, cs) = (2.0 * z.atan2(w)).sin_cos();
-                let rel = at - Vec3::from(f.object_pos[s]);
-                at = Vec3::new(cs * rel.x + sn * rel.y, -sn * rel.x + cs * rel.y, rel.z);
+                let [x, y, h] = f.object_pos[s];
+                at = crate::ik::problem::object_pose(&[x, y, h, 2.0 * z.atan2(w)])
+                    .act_inv_point(&at);
             }
             match held[i] {
                 Some((e, p0)) if e == env => {

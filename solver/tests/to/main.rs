@@ -385,17 +385,23 @@ fn sticking_rows_read_a_contact_moving_between_knots() {
     let still = sticking(&st);
     assert_eq!(still.len(), 2 * 9, "three corners of each sole");
     let (v, dt) = (0.2, problem.dt(&st, k));
+    carry_forward(&mut st, k, v);
+    each_point_moved(&sticking(&st), v * dt / 2.0);
+}
+
+/// The robot carried bodily at `v` (m/s, along the pelvis's x) through interval `k`: every
+/// velocity and acceleration zero but the base's forward one.
+fn carry_forward(st: &mut solver::to::problem::State, k: usize, v: f64) {
     st.v[k].iter_mut().for_each(|x| *x = 0.0);
     st.a[k].iter_mut().for_each(|x| *x = 0.0);
     st.v[k][0] = v;
-    let moved = sticking(&st);
-    for corner in moved.chunks(3) {
-        let d = corner.iter().map(|x| x * x).sum::<f64>().sqrt();
-        assert!(
-            (d - v * dt / 2.0).abs() < 1e-9,
-            "{d} against {}",
-            v * dt / 2.0
-        );
+}
+
+/// Sticking rows, three per point: each point's row reads a displacement of length `d`.
+fn each_point_moved(rows: &[f64], d: f64) {
+    for point in rows.chunks(3) {
+        let got = point.iter().map(|x| x * x).sum::<f64>().sqrt();
+        assert!((got - d).abs() < 1e-9, "{got} against {d}");
     }
 }
 
@@ -434,23 +440,14 @@ fn palms_stick_in_the_frame_of_the_object_they_hold() {
             .collect()
     };
     let (v, dt) = (0.2, problem.dt(&st, k));
-    st.v[k].iter_mut().for_each(|x| *x = 0.0);
-    st.a[k].iter_mut().for_each(|x| *x = 0.0);
-    st.v[k][0] = v;
+    carry_forward(&mut st, k, v);
     for s in 0..st.w[k].len() {
         st.w[k][s] = [0.0; 4];
         st.w[k + 1][s] = [0.0; 4];
     }
     let against_rest = palm_rows(&st);
     assert_eq!(against_rest.len(), 6, "a palm's origin each");
-    for palm in against_rest.chunks(3) {
-        let d = palm.iter().map(|x| x * x).sum::<f64>().sqrt();
-        assert!(
-            (d - v * dt / 2.0).abs() < 1e-9,
-            "{d} against {}",
-            v * dt / 2.0
-        );
-    }
+    each_point_moved(&against_rest, v * dt / 2.0);
     // The box moving with the palms: the same world displacement as the pelvis's.
     let q = &st.kin.q[k];
     let r = robots::spatial::quat_wxyz_to_matrix(q[3], q[4], q[5], q[6]);
