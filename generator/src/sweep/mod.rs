@@ -349,11 +349,13 @@ fn run_unit(o: &SweepOptions, u: &Unit, multi: &MultiProgress) -> Result<UnitRep
     // Distinct valid plans: the cheapest node of each contact-mode sequence (the lowest id
     // among equals), in node order.
     let mut best: BTreeMap<String, (usize, Outcome)> = BTreeMap::new();
+    // What the search found: children, each program once (a root is the scene's start, and
+    // a repeat its earlier node's program).
     for n in state
         .tree
         .nodes
         .iter()
-        .filter(|n| n.valid && n.repeat_of.is_none())
+        .filter(|n| n.valid && n.parent.is_some() && n.repeat_of.is_none())
     {
         let held = kept
             .lock()
@@ -416,14 +418,7 @@ fn run_unit(o: &SweepOptions, u: &Unit, multi: &MultiProgress) -> Result<UnitRep
         )?);
         trajectories.push(&to.trajectory);
     }
-    // Every valid program once: roots too (a scene whose start already meets the goal),
-    // repeats not, as the episodes above count them.
-    let valid = state
-        .tree
-        .nodes
-        .iter()
-        .filter(|n| n.valid && n.repeat_of.is_none())
-        .count();
+    let valid = summary.valid;
     let record = UnitRecord {
         unit: u.index,
         task_id: u.task.to_string(),
