@@ -205,8 +205,31 @@ pub fn write(path: &Path, rows: &[NodeRow]) -> Result<(), String> {
     crate::io::write_parquet(path, b.schema(), &[b])
 }
 
-/// (search_id, node_id, parent, score, band, program) of a row.
-pub type Summary = (String, u64, Option<u64>, f64, String, String);
+/// The columns of a row that readers of a search tree count by.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Summary {
+    /// The search.
+    pub search_id: String,
+    /// The node.
+    pub node_id: u64,
+    /// Its parent, `None` for a root.
+    pub parent: Option<u64>,
+    /// The earlier node whose program it repeats (not evaluated again), if any.
+    pub repeat_of: Option<u64>,
+    /// Score.
+    pub score: f64,
+    /// Band.
+    pub band: String,
+    /// Program text.
+    pub program: String,
+}
+
+impl Summary {
+    /// An evaluated child: not a root (the scene's start), not a repeat.
+    pub fn evaluated(&self) -> bool {
+        self.parent.is_some() && self.repeat_of.is_none()
+    }
+}
 
 /// Reads the `Summary` columns back, for checks.
 pub fn read_summary(path: &Path) -> Result<Vec<Summary>, String> {
@@ -224,10 +247,11 @@ pub fn read_summary(path: &Path) -> Result<Vec<Summary>, String> {
                 .cloned()
                 .ok_or_else(|| err(&format!("no column {name}")))
         };
-        let (sid, nid, par, sc, band, prog) = (
+        let (sid, nid, par, rep, sc, band, prog) = (
             col("search_id")?,
             col("node_id")?,
             col("parent")?,
+            col("repeat_of")?,
             col("score")?,
             col("band")?,
             col("program")?,
@@ -236,6 +260,7 @@ pub fn read_summary(path: &Path) -> Result<Vec<Summary>, String> {
         let sid = sid.as_any().downcast_ref::<StringArray>().ok_or_else(bad)?;
         let nid = nid.as_any().downcast_ref::<UInt64Array>().ok_or_else(bad)?;
         let par = par.as_any().downcast_ref::<Int64Array>().ok_or_else(bad)?;
+        let rep = rep.as_any().downcast_ref::<Int64Array>().ok_or_else(bad)?;
         let sc = sc.as_any().downcast_ref::<Float64Array>().ok_or_else(bad)?;
         let band = band
             .as_any()
@@ -246,14 +271,15 @@ pub fn read_summary(path: &Path) -> Result<Vec<Summary>, String> {
             .downcast_ref::<StringArray>()
             .ok_or_else(bad)?;
         for i in 0..b.num_rows() {
-            out.push((
-                sid.value(i).to_string(),
-                nid.value(i),
-                (!par.is_null(i)).then(|| par.value(i) as u64),
-                sc.value(i),
-                band.value(i).to_string(),
-                prog.value(i).to_string(),
-            ));
+            out.push(Summary {
+                search_id: sid.value(i).to_string(),
+                node_id: nid.value(i),
+                parent: (!par.is_null(i)).then(|| par.value(i) as u64),
+                repeat_of: (!rep.is_null(i)).then(|| rep.value(i) as u64),
+                score: sc.value(i),
+                band: band.value(i).to_string(),
+                program: prog.value(i).to_string(),
+            });
         }
     }
     Ok(out)
@@ -302,22 +328,25 @@ mod tests {
     fn rows_round_trip_through_parquet() {
         let dir = std::env::temp_dir().join(format!("md-nodes-{}", std::process::id()));
         let path = dir.join("meta/nodes/file.parquet");
-        let rows = vec![row(0, None), row(1, Some(0)), row(2, Some(1))];
+        let mut rows = vec![row(0, None), row(1, Some(0)), row(2, Some(1))];
+        rows[2].repeat_of = Some(1);
         write(&path, &rows).unwrap();
         let back = read_summary(&path).unwrap();
         assert_eq!(back.len(), 3);
         assert_eq!(
             back[2],
-            (
-                "s".into(),
-                2,
-                Some(1),
-                1.25,
-                "ik".into(),
-                "walk(plan, 2)\n".into()
-            )
+            Summary {
+                search_id: "s".into(),
+                node_id: 2,
+                parent: Some(1),
+                repeat_of: Some(1),
+                score: 1.25,
+                band: "ik".into(),
+                program: "walk(plan, 2)\n".into()
+            }
         );
-        assert_eq!(back[0].2, None);
+        assert_eq!(back[0].parent, None);
+        assert!(back[1].evaluated() && !back[0].evaluated() && !back[2].evaluated());
         assert!(!path.with_file_name(".file.parquet.tmp").exists());
         let _ = std::fs::remove_dir_all(dir);
     }

@@ -164,14 +164,9 @@ pub fn run(task: &Task, o: &SearchOptions) -> Result<(State, Summary), DriverErr
         save(&state).map_err(SearchError::Checkpoint)?;
         let show = |t: &crate::search::tree::Tree| {
             // The summary's counts: evaluated children, repeats aside.
-            let counted = || {
-                t.nodes
-                    .iter()
-                    .filter(|n| n.parent.is_some() && n.repeat_of.is_none())
-            };
             let children = t.evaluated();
-            let valid = counted().filter(|n| n.valid).count();
-            let feasible = counted().filter(|n| n.feasible).count();
+            let valid = t.evaluated_nodes().filter(|n| n.valid).count();
+            let feasible = t.evaluated_nodes().filter(|n| n.feasible).count();
             let best = t.best().map_or(0.0, |n| n.score);
             bar.set_position(children as u64);
             bar.set_message(format!(

@@ -73,16 +73,12 @@ pub fn inspect(dir: &Path) -> Result<Inspection, String> {
         f.searches += 1;
         let nodes = dir.join("meta/nodes").join(format!("{sid}.parquet"));
         if nodes.exists() {
-            // Children that repeat an earlier node's program were not evaluated and are not
-            // counted, as in the search's own summary (rows are in node order).
-            let mut seen = std::collections::HashSet::new();
-            for (_, _, parent, _, band, program) in datasets::nodes::read_summary(&nodes)? {
-                let repeat = !program.is_empty() && seen.contains(&program);
-                if parent.is_some() && !repeat {
+            // Counted as the search's own summary counts: evaluated children.
+            for r in datasets::nodes::read_summary(&nodes)? {
+                if r.evaluated() {
                     f.nodes += 1;
-                    f.valid += usize::from(band == "valid");
+                    f.valid += usize::from(r.band == "valid");
                 }
-                seen.insert(program);
             }
         }
     }

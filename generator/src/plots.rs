@@ -263,13 +263,14 @@ pub fn plots(dir: &Path, out: &Path) -> Result<Vec<PathBuf>, String> {
     searches.sort();
     for p in searches {
         let mut rows = datasets::nodes::read_summary(&p)?;
-        rows.sort_by_key(|r| r.1);
+        rows.sort_by_key(|r| r.node_id);
         let mut best = f64::NEG_INFINITY;
         let mut points = Vec::new();
         let mut children = 0usize;
-        for (_, _, parent, score, _, _) in &rows {
-            best = best.max(*score);
-            if parent.is_some() {
+        // One point per evaluated child: a repeat spent no evaluation.
+        for r in &rows {
+            best = best.max(r.score);
+            if r.evaluated() {
                 children += 1;
                 points.push((children as f64, best));
             }

@@ -48,6 +48,8 @@ fn one_feedback_driven_mutation_repairs_the_box_stacking_plan() {
     repaired_in_one(&b, "box_stacking/default/stack_three");
 }
 
+/// The root of `task` is infeasible one step short; of the diffs its feedback drives (one
+/// step more, or a whole left-right cycle, by the seed), the one-step child is feasible.
 fn repaired_in_one(b: &Builtin, task: &str) {
     let scene = task.split('/').next().unwrap_or("task");
     let file = std::env::temp_dir().join(format!("md-builtin-{scene}-{}.py", std::process::id()));
@@ -55,25 +57,51 @@ fn repaired_in_one(b: &Builtin, task: &str) {
     let v = check_program(task, &parent, &file);
     // The root stops one step short of box_b, reached with the palms twisted.
     assert_eq!(v["ik"]["feasible"], false, "{}", v["feedback"]);
-    let child = b
-        .answer(&request(
-            task,
-            Purpose::Propose {
-                mutation: "diff".into(),
-                parent: parent.clone(),
-                parent_score: v["score"].as_f64().expect("score"),
-                parent_feedback: v["feedback"].as_str().expect("feedback").into(),
-                other: None,
-            },
-        ))
-        .expect("reply");
-    let w = check_program(task, fenced(&child), &file);
+    let mut children = std::collections::BTreeMap::new();
+    for seed in 0..6 {
+        let child = b
+            .answer(&Request {
+                seed,
+                ..request(
+                    task,
+                    Purpose::Propose {
+                        mutation: "diff".into(),
+                        parent: parent.clone(),
+                        parent_score: v["score"].as_f64().expect("score"),
+                        parent_feedback: v["feedback"].as_str().expect("feedback").into(),
+                        other: None,
+                    },
+                )
+            })
+            .expect("reply");
+        children.insert(fenced(&child).to_string(), child);
+    }
+    // Both lengths were drawn.
+    assert_eq!(children.len(), 2, "{children:?}");
+    let verdicts: Vec<(String, Value)> = children
+        .into_iter()
+        .map(|(program, reply)| (reply, check_program(task, &program, &file)))
+        .collect();
     std::fs::remove_file(&file).ok();
+    let one_more = verdicts
+        .iter()
+        .find(|(reply, _)| reply.contains("walk of 2 steps at line 3 now 3"))
+        .expect("a one-step child");
     assert_eq!(
-        w["ik"]["feasible"], true,
-        "{child}
-{}",
-        w["feedback"]
+        one_more.1["ik"]["feasible"], true,
+        "{}\n{}",
+        one_more.0, one_more.1["feedback"]
+    );
+    // The two-step child gets further than its parent, to the second box.
+    let two_more = verdicts
+        .iter()
+        .find(|(reply, _)| reply.contains("now 4"))
+        .expect("a two-step child");
+    assert!(
+        two_more.1["score"].as_f64() > v["score"].as_f64(),
+        "{}\n{}",
+        two_more.0,
+        two_more.1["feedback"]
     );
 }
 

@@ -79,17 +79,22 @@ fn a_builtin_search_finds_kinematically_feasible_plans_and_writes_its_tree() {
     let rows = tree(&out, 1);
     // Two roots (one per island) and six evaluated children, each child's parent an earlier
     // node; children that repeat an earlier program are kept in the table but not counted.
-    assert_eq!(rows.iter().filter(|r| r.2.is_none()).count(), 2);
-    let repeats = (2..rows.len())
-        .filter(|&i| rows[..i].iter().any(|e| e.5 == rows[i].5))
-        .count();
-    assert_eq!(rows.len() - 2 - repeats, 6);
+    assert_eq!(rows.iter().filter(|r| r.parent.is_none()).count(), 2);
+    // A repeat names an earlier node with its program, and only such rows are repeats.
+    for (i, r) in rows.iter().enumerate() {
+        let earlier = rows[..i].iter().find(|e| e.program == r.program);
+        if r.parent.is_some() && !r.program.is_empty() {
+            assert_eq!(r.repeat_of, earlier.map(|e| e.node_id), "node {i}");
+        }
+    }
+    let repeats = rows.iter().filter(|r| r.repeat_of.is_some()).count();
+    assert_eq!(rows.iter().filter(|r| r.evaluated()).count(), 6);
     assert_eq!(v["repeats"].as_u64(), Some(repeats as u64));
     for (i, r) in rows.iter().enumerate() {
-        assert_eq!(r.1, i as u64);
-        assert!(r.2.is_none_or(|p| p < r.1));
+        assert_eq!(r.node_id, i as u64);
+        assert!(r.parent.is_none_or(|p| p < r.node_id));
     }
-    assert!(rows.iter().any(|r| r.4 == "ik" && r.3 == 2.0));
+    assert!(rows.iter().any(|r| r.band == "ik" && r.score == 2.0));
     assert!(state_file(&out, 1).exists());
     let _ = std::fs::remove_dir_all(out);
 }

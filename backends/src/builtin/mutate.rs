@@ -100,7 +100,9 @@ pub fn mutate(parent: &str, feedback: &str, rng: &mut Rng) -> Option<Mutation> {
         || f.contains("out of reach")
         || f.contains("over its edge")
         || (f.contains("cannot lie flat") && f.contains("joint limit"));
-    let collides = f.contains("collid") || f.contains("too close");
+    // The TO's start row: "the plan's steps fall past its contacts" (the base begins behind
+    // the scene's start), the walk carries too far.
+    let collides = f.contains("collid") || f.contains("too close") || f.contains("fall past");
     let mut choice = rng.below(4);
     if short || collides {
         choice = 0;
@@ -118,11 +120,14 @@ pub fn mutate(parent: &str, feedback: &str, rng: &mut Rng) -> Option<Mutation> {
             } else {
                 rng.below(2) == 0 || n == 1
             };
-            // Saturating: the parent may be an LLM's, with any count in it.
+            // One step, or two: a whole left-right cycle, which keeps the stance the walk
+            // ends in, square or staggered (the under-table grasp is feasible after 2 and 4
+            // steps, not after 3). Saturating: the parent may be an LLM's, with any count.
+            let by = 1 + rng.below(2) as u32;
             let m = if up {
-                n.saturating_add(1)
+                n.saturating_add(by)
             } else {
-                n.saturating_sub(1)
+                n.saturating_sub(by)
             };
             let ind = indent(&lines[w]).to_string();
             lines[w] = format!("{ind}walk(plan, {m})");
@@ -260,43 +265,73 @@ append_mode(plan, white_box=(6, 8, 1))
 return plan
 ";
 
+    /// The counts the walk at `line` (1-based) takes in the children of `fb` over 16 seeds;
+    /// every child must change that walk alone.
+    fn walk_counts(fb: &str, line: usize) -> std::collections::BTreeSet<u32> {
+        (0..16)
+            .map(|seed| {
+                let m = mutate(P, fb, &mut Rng::new(seed)).unwrap();
+                let (lines, _, _) = block(&m.program);
+                let (old, _, _) = block(P);
+                assert_eq!(lines.len(), old.len(), "{}", m.program);
+                for (i, (a, b)) in lines.iter().zip(&old).enumerate() {
+                    assert!(
+                        i + 1 == line || a == b,
+                        "line {} changed: {}",
+                        i + 1,
+                        m.program
+                    );
+                }
+                assert!(m.note.contains(&format!("line {line}")), "{}", m.note);
+                walk_steps(&lines[line - 1]).unwrap()
+            })
+            .collect()
+    }
+
     #[test]
     fn a_reach_failure_lengthens_the_walk_before_it() {
         let fb = "band ik (score 1.5): IK infeasible at mode 9 (of 11). Mode 9 fails: left_ee cannot reach table top (env_id 8): 0.3 m short (reach). (mode 9 comes from append_mode at line 11)";
-        let m = mutate(P, fb, &mut Rng::new(1)).unwrap();
-        assert!(
-            m.program.contains("walk(plan, 2)\n")
-                && m.program
-                    .contains("walk(plan, 2)\nappend_mode(plan, right_sole=())"),
-            "{}",
-            m.program
-        );
-        assert!(m.note.contains("line 6"), "{}", m.note);
+        // By one step or by a whole cycle of two.
+        assert_eq!(walk_counts(fb, 6), [2, 3].into());
     }
 
     #[test]
     fn a_palm_short_of_its_place_in_the_to_lengthens_the_walk_before_it() {
         let fb = "band to (score 2.000): The full contact sequence is kinematically feasible (13 modes). The trajectory optimisation did not converge (Infeasible after 90 iterations): reach of left_ee in mode 1, violated by 0.0504. (mode 1 comes from append_mode at line 4)";
-        for seed in 0..8 {
-            let m = mutate(P, fb, &mut Rng::new(seed)).unwrap();
-            assert!(
-                m.program
-                    .contains("# EVOLVE-BLOCK-START\nwalk(plan, 3)\nappend_mode(plan, left_ee"),
-                "{}",
-                m.program
-            );
-        }
+        assert_eq!(walk_counts(fb, 3), [3, 4].into());
+    }
+
+    #[test]
+    fn a_start_the_to_moved_changes_the_first_walk_its_way() {
+        // The TO's start row, blaming the first step (mode 1, from the walk at line 3).
+        let ahead = "The trajectory optimisation did not converge (Infeasible after 70 iterations): the start in mode 0, violated by 0.3071: the base begins 0.31 m ahead of where the scene puts it, so the plan's steps fall short of its contacts. (mode 1 comes from walk(plan, 2) at line 3)";
+        assert_eq!(walk_counts(ahead, 3), [3, 4].into());
+        let behind = ahead
+            .replace("ahead of", "behind")
+            .replace("short of", "past");
+        assert_eq!(first_walk_shortened(&behind), [0, 1].into());
+    }
+
+    /// The counts the first walk of `P` (2 steps) takes in the children of `fb` over 16 seeds,
+    /// 0 when its line went.
+    fn first_walk_shortened(fb: &str) -> std::collections::BTreeSet<u32> {
+        (0..16)
+            .map(|seed| {
+                let m = mutate(P, fb, &mut Rng::new(seed)).unwrap();
+                let (lines, start, _) = block(&m.program);
+                walk_steps(&lines[start]).unwrap_or_else(|| {
+                    // Two steps fewer leaves no walk: the line goes, and only it.
+                    assert_eq!(m.program, P.replace("walk(plan, 2)\n", ""));
+                    0
+                })
+            })
+            .collect()
     }
 
     #[test]
     fn a_collision_shortens_the_walk_before_it() {
         let fb = "Mode 3 fails: pelvis collides with table (0.02 m too close). (mode 3 comes from walk at line 3)";
-        let m = mutate(P, fb, &mut Rng::new(1)).unwrap();
-        assert!(
-            m.program.contains("# EVOLVE-BLOCK-START\nwalk(plan, 1)\n"),
-            "{}",
-            m.program
-        );
+        assert_eq!(first_walk_shortened(fb), [0, 1].into());
     }
 
     #[test]

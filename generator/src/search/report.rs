@@ -5,7 +5,6 @@ use serde::Serialize;
 use datasets::nodes::NodeRow;
 
 use super::State;
-use super::tree::Mutation;
 
 /// The `search --json` summary.
 #[derive(Clone, Debug, Serialize)]
@@ -63,10 +62,7 @@ pub struct Summary {
 /// The summary of a search state.
 pub fn summary(state: &State) -> Summary {
     let nodes = &state.tree.nodes;
-    let children: Vec<_> = nodes
-        .iter()
-        .filter(|n| n.mutation != Mutation::Root && n.repeat_of.is_none())
-        .collect();
+    let children: Vec<_> = state.tree.evaluated_nodes().collect();
     let repeats = nodes.iter().filter(|n| n.repeat_of.is_some()).count();
     let count = children.len();
     let pct = |k: usize| {

@@ -210,6 +210,15 @@ fn one_island(seed: u64) -> Settings {
 
 const LONG: &str = "walk(plan, 1)\nappend_mode(plan, left_ee=(15, 1), right_ee=(17, 1))\nappend_mode(plan, white_box=())\nwalk(plan, 1)\nappend_mode(plan, right_sole=())\nappend_mode(plan, right_sole=(2, 1))\nappend_mode(plan, left_sole=())\nappend_mode(plan, left_sole=(2, 1))\nwalk(plan, 1)\nappend_mode(plan, white_box=(6, 8, 1))\n";
 
+/// The proposal slot a request's tag names (its first dot-separated field), 0 when none.
+fn slot(r: &Request) -> usize {
+    r.tag
+        .split('.')
+        .next()
+        .and_then(|s| s.parse::<usize>().ok())
+        .unwrap_or(0)
+}
+
 #[test]
 fn near_copies_go_to_the_judge_and_rejected_ones_are_resampled() {
     // Proposal replies: the long plan, then a one-character variant of it (similar, judged
@@ -220,12 +229,7 @@ fn near_copies_go_to_the_judge_and_rejected_ones_are_resampled() {
     let b = Scripted::new(move |r, _| match r.purpose {
         Purpose::Judge => Ok("NOT_NOVEL\nThe same plan with one more release.".into()),
         _ => {
-            let k = r
-                .tag
-                .split('.')
-                .next()
-                .and_then(|s| s.parse::<usize>().ok())
-                .unwrap_or(0);
+            let k = slot(r);
             let attempt = r.tag.contains(".a1.") as usize;
             Ok(proposals[(k - 1 + attempt).min(2)].clone())
         }
@@ -476,12 +480,7 @@ fn repeats_spend_no_budget_and_a_backend_that_runs_dry_stops_the_search() {
     // The three proposals of the first batch (the budget caps it), all from the root, give
     // the same program; later slots give programs of their own.
     let b = Scripted::new(|r, _| {
-        let slot = r
-            .tag
-            .split('.')
-            .next()
-            .and_then(|s| s.parse::<usize>().ok())
-            .unwrap_or(0);
+        let slot = slot(r);
         Ok(match r.purpose {
             Purpose::Judge => "NOVEL".into(),
             _ if slot <= 3 => program(LONG),

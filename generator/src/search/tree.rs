@@ -199,13 +199,18 @@ impl Tree {
         self.nodes.iter().filter(|n| n.parent.is_some()).count()
     }
 
-    /// Children that were evaluated: repeats of an earlier program excluded. The node budget
-    /// counts these.
-    pub fn evaluated(&self) -> usize {
+    /// Children that were evaluated, in node order: roots (the scene's start) and repeats of
+    /// an earlier program excluded. The node budget, the summary, the progress line and the
+    /// sweep's episodes all count these.
+    pub fn evaluated_nodes(&self) -> impl Iterator<Item = &Node> {
         self.nodes
             .iter()
             .filter(|n| n.parent.is_some() && n.repeat_of.is_none())
-            .count()
+    }
+
+    /// How many children were evaluated ([`Tree::evaluated_nodes`]).
+    pub fn evaluated(&self) -> usize {
+        self.evaluated_nodes().count()
     }
 
     /// Appends `node` (its id is set here, and `repeat_of` when an earlier node has its
@@ -214,8 +219,9 @@ impl Tree {
     pub fn insert(&mut self, mut node: Node, migration: &Migration, seed: u64) -> usize {
         let id = self.nodes.len();
         node.id = id;
-        // Found here rather than at proposal time, so that a program proposed twice in one
-        // batch (each proposal seeing the same snapshot) is a repeat too.
+        // A copy of a node in the batch's snapshot is marked when it is proposed (its
+        // evaluation is skipped there); one of a batch-mate, which that snapshot did not hold,
+        // only here, in proposal order.
         if node.parent.is_some() && node.repeat_of.is_none() && !node.program.is_empty() {
             node.repeat_of = self
                 .nodes

@@ -351,12 +351,7 @@ fn run_unit(o: &SweepOptions, u: &Unit, multi: &MultiProgress) -> Result<UnitRep
     let mut best: BTreeMap<String, (usize, Outcome)> = BTreeMap::new();
     // What the search found: children, each program once (a root is the scene's start, and
     // a repeat its earlier node's program).
-    for n in state
-        .tree
-        .nodes
-        .iter()
-        .filter(|n| n.valid && n.parent.is_some() && n.repeat_of.is_none())
-    {
+    for n in state.tree.evaluated_nodes().filter(|n| n.valid) {
         let held = kept
             .lock()
             .unwrap_or_else(|e| e.into_inner())

@@ -1031,9 +1031,10 @@ impl<'a> Problem<'a> {
     fn start_rows(&self, state: &State, rows: &mut Vec<Row>) {
         let start = &self.scene.robot;
         let q = &state.q[0];
-        let label = || Label {
+        // Base rows have no channel; a start sole's and a resting object's name theirs.
+        let label = |channel: Option<usize>| Label {
             knot: 0,
-            channel: None,
+            channel,
             env_id: None,
             what: What::Start,
         };
@@ -1047,7 +1048,7 @@ impl<'a> Problem<'a> {
                 value: q[r] - start.base_xyz[r],
                 jac,
                 eq: true,
-                label: label(),
+                label: label(None),
             });
         }
         let rot = robots::spatial::quat_wxyz_to_matrix(q[3], q[4], q[5], q[6]);
@@ -1065,7 +1066,7 @@ impl<'a> Problem<'a> {
             value: x.dot(&side),
             jac,
             eq: true,
-            label: label(),
+            label: label(None),
         });
         // The soles start where the nominal stance at the start base puts them: mode 0 is the
         // scene's initial state, not a stance of the solver's choosing.
@@ -1081,7 +1082,7 @@ impl<'a> Problem<'a> {
                     value: (now - at).dot(&axis),
                     jac: (0..3).map(|d| (self.vars.phase(p, d), axis[d])).collect(),
                     eq: true,
-                    label: label(),
+                    label: label(Some(c)),
                 });
             }
             let turn = state.phase[p][3] - yaw;
@@ -1089,7 +1090,7 @@ impl<'a> Problem<'a> {
                 value: turn.sin().atan2(turn.cos()),
                 jac: vec![(self.vars.phase(p, 3), 1.0)],
                 eq: true,
-                label: label(),
+                label: label(Some(c)),
             });
         }
         for (c, ch) in self.scene.channels.iter().enumerate() {
@@ -1104,7 +1105,7 @@ impl<'a> Problem<'a> {
                     value: state.phase[p][d] - w,
                     jac: vec![(self.vars.phase(p, d), 1.0)],
                     eq: true,
-                    label: label(),
+                    label: label(Some(c)),
                 });
             }
         }

@@ -9,6 +9,7 @@ pub mod trajectory;
 use std::time::Instant;
 
 use robots::Model;
+use scenes::scene::ChannelKind;
 use scenes::scene::Target;
 use scenes::{ContactPlan, Scene};
 
@@ -100,8 +101,8 @@ pub struct Report {
     pub contact_drift: f64,
     /// The worst violated row, when not converged.
     pub worst: Option<String>,
-    /// The mode the feedback blames when not converged: the worst row's, or the sliding
-    /// contact's.
+    /// The mode the feedback blames when not converged: the worst row's, the sliding
+    /// contact's, or for a start row the first step's (the walk that falls short).
     pub failed_mode: Option<usize>,
     /// Stage durations, s.
     pub durations: Vec<f64>,
@@ -205,8 +206,121 @@ pub fn setup<'a>(
     Ok((p, st))
 }
 
-fn describe(p: &Problem, r: &Row) -> String {
+/// How far along the scene's start heading the base begins from where the scene puts it, m
+/// (positive: ahead).
+fn start_offset(p: &Problem, st: &problem::State) -> f64 {
+    let start = &p.kin.scene.robot;
+    let q = &st.kin.q[0];
+    (q[0] - start.base_xyz[0]) * start.base_yaw.cos()
+        + (q[1] - start.base_xyz[1]) * start.base_yaw.sin()
+}
+
+/// The first mode that lifts or sets down a sole: the walk that a start moved ahead or
+/// behind shows the plan's steps fall short or carry too far.
+fn first_step(plan: &ContactPlan, scene: &Scene) -> Option<usize> {
+    let soles: Vec<usize> = (0..scene.channels.len())
+        .filter(|&c| scene.channels[c].kind == ChannelKind::Sole)
+        .collect();
+    (1..plan.modes.len()).find(|&m| {
+        soles
+            .iter()
+            .any(|&c| plan.modes[m].values.get(c) != plan.modes[m - 1].values.get(c))
+    })
+}
+
+/// The mode whose program line a repair of violated row `r` should change: the row's own;
+/// for the start of the base or a sole, the first step's; for a resting object's start, the
+/// first mode a palm touches it in (the grasp the walk before falls short of).
+pub fn blamed_mode(p: &Problem, plan: &ContactPlan, r: &Row) -> usize {
+    if r.label.what != ik::What::Start {
+        return p.kin.layout.knots[r.label.knot].mode;
+    }
+    let scene = p.kin.scene;
+    let grasp = r.label.channel.and_then(|c| match scene.channels[c].kind {
+        ChannelKind::Object(o) => first_touch(plan, scene, o),
+        _ => None,
+    });
+    grasp.or_else(|| first_step(plan, scene)).unwrap_or(0)
+}
+
+/// The first mode in which a palm is on a face of object `o`.
+fn first_touch(plan: &ContactPlan, scene: &Scene, o: usize) -> Option<usize> {
+    let obj = &scene.objects[o];
+    let faces: Vec<u32> = obj.faces().iter().filter_map(|&f| obj.env_id(f)).collect();
+    plan.modes.iter().position(|m| {
+        scene.channels.iter().enumerate().any(|(c, ch)| {
+            ch.kind == ChannelKind::Ee
+                && m.values
+                    .get(c)
+                    .and_then(|v| v.env_id())
+                    .is_some_and(|e| faces.contains(&e))
+        })
+    })
+}
+
+/// The feedback phrase for a start row the TO could not hold: which way the base, a sole or
+/// a resting object wanted to begin, and what that says of the plan.
+fn describe_start(p: &Problem, st: &problem::State, r: &Row, mode: usize) -> String {
+    let scene = p.kin.scene;
+    let head = format!("the start in mode {mode}, violated by {:.4}", r.violation());
+    let Some(c) = r.label.channel else {
+        let ahead = start_offset(p, st);
+        if ahead.abs() < 0.01 {
+            return format!(
+                "{head}: the base begins turned {:.0} degrees from the scene's start heading",
+                r.violation().to_degrees()
+            );
+        }
+        // The dynamics pulled the start toward (or away from) the contacts: the steps between
+        // do not cover the distance the plan needs.
+        let (side, fall) = if ahead >= 0.0 {
+            ("ahead of", "short of")
+        } else {
+            ("behind", "past")
+        };
+        return format!(
+            "{head}: the base begins {:.2} m {side} where the scene puts it, so the plan's steps fall {fall} its contacts",
+            ahead.abs()
+        );
+    };
+    let name = &scene.channels[c].name;
+    let ChannelKind::Object(o) = scene.channels[c].kind else {
+        return format!(
+            "{head}: {name} begins off the stance the scene starts it in, so the first step cannot start from there"
+        );
+    };
+    // Where the object wanted to rest at the start, against where the scene has it, seen from
+    // the robot's start: pulled toward the robot, the palms fall short of it.
+    let Some(slot) = p.kin.movables.iter().position(|&m| m == o) else {
+        return format!("{head}: {name} begins off where the scene puts it");
+    };
+    let (now, at, base) = (
+        st.kin.obj[0][slot],
+        scene.objects[o].xyz,
+        scene.robot.base_xyz,
+    );
+    let (dx, dy) = (now[0] - at[0], now[1] - at[1]);
+    let (ox, oy) = (at[0] - base[0], at[1] - base[1]);
+    let toward = -(dx * ox + dy * oy) / ox.hypot(oy).max(1e-9);
+    if toward >= 0.0 {
+        format!(
+            "{head}: {name} begins {:.2} m nearer the robot than the scene puts it, so the palms fall short of it",
+            dx.hypot(dy)
+        )
+    } else {
+        format!(
+            "{head}: {name} begins {:.2} m farther from the robot than the scene puts it, so the plan comes too close to it",
+            dx.hypot(dy)
+        )
+    }
+}
+
+/// The feedback phrase for a violated row at `st`: what, whose, in which mode, by how much.
+pub fn describe_row(p: &Problem, st: &problem::State, r: &Row) -> String {
     let mode = p.kin.layout.knots[r.label.knot].mode;
+    if r.label.what == ik::What::Start {
+        return describe_start(p, st, r, mode);
+    }
     let what = match &r.label.what {
         ik::What::Dynamics("sticking") => "a held contact moving between knots".to_string(),
         ik::What::Dynamics(part) => format!("the {part} dynamics"),
@@ -254,10 +368,10 @@ pub fn optimize(
         .iter()
         .filter(|r| r.violation() > settings.sqp.tol)
         .max_by(|a, b| a.violation().total_cmp(&b.violation()));
-    let worst = worst_row.map(|r| describe(&p, r));
+    let worst = worst_row.map(|r| describe_row(&p, &out.state, r));
     let failed_mode = match (slipping, converged) {
         (Some(d), _) => Some(d.mode),
-        (None, false) => worst_row.map(|r| p.kin.layout.knots[r.label.knot].mode),
+        (None, false) => worst_row.map(|r| blamed_mode(&p, plan, r)),
         (None, true) => None,
     };
     let total: f64 = out.state.t.iter().sum();

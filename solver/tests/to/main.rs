@@ -589,3 +589,129 @@ fn the_box_from_under_the_table_converges_and_its_physics_holds() {
         "table_top",
     );
 }
+
+/// A start the TO pulls ahead of the scene's says the steps fall short, one it pulls behind
+/// that they carry too far, and both blame the first step (the walk to change).
+#[test]
+fn a_start_moved_along_the_heading_reads_as_steps_short_or_past() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/scenes");
+    let lib = SceneLibrary::with_dirs(&[dir]).expect("fixture scenes");
+    let t = lib
+        .task(&TaskId::parse("step_forward/default/stand_forward").expect("id"))
+        .expect("task");
+    let plan = plan(&t, "step_forward.py", usize::MAX);
+    let model = robots::g1::model();
+    let ik = solver::ik::check(&t.scene, &model, &plan, &solver::ik::Settings::default());
+    assert!(ik.feasible, "{}", ik.feedback);
+    let (p, st) = solver::to::setup(
+        &t.scene,
+        &model,
+        &plan,
+        &t.goal().targets,
+        &ik,
+        &Settings::default(),
+    )
+    .expect("the TO starts");
+    let yaw = t.scene.robot.base_yaw;
+    for (shift, side, fall) in [(0.25, "ahead of", "short of"), (-0.25, "behind", "past")] {
+        let mut moved = st.clone();
+        moved.kin.q[0][0] += shift * yaw.cos();
+        moved.kin.q[0][1] += shift * yaw.sin();
+        let (rows, _) = solver::sqp::Nlp::linearize(&p, &moved);
+        let start = rows
+            .iter()
+            .filter(|r| r.label.what == solver::ik::What::Start)
+            .max_by(|a, b| a.violation().total_cmp(&b.violation()))
+            .expect("start rows");
+        assert!(start.violation() > 0.1, "{}", start.violation());
+        let text = solver::to::describe_row(&p, &moved, start);
+        assert!(
+            text.contains(&format!(
+                "the base begins 0.25 m {side} where the scene puts it"
+            )) && text.contains(&format!("steps fall {fall} its contacts")),
+            "{text}"
+        );
+        // Mode 1 lifts the first sole.
+        assert_eq!(solver::to::blamed_mode(&p, &plan, start), 1);
+    }
+}
+
+/// A resting object the TO pulls toward the robot at the start says the palms fall short of
+/// it, one it pushes away that the plan comes too close, and both blame the grasp.
+#[test]
+fn a_resting_object_moved_at_the_start_reads_as_palms_short_or_too_close() {
+    let t = task("under_table_pick_place/default/box_from_under_table");
+    // Four steps in (modes 1 to 8), the grasp (mode 9), the lift.
+    let plan = plan(&t, "under_table_pick_place.py", 11);
+    let model = robots::g1::model();
+    let ik = solver::ik::check(&t.scene, &model, &plan, &solver::ik::Settings::default());
+    assert!(ik.feasible, "{}", ik.feedback);
+    let (p, st) = solver::to::setup(
+        &t.scene,
+        &model,
+        &plan,
+        &t.goal().targets,
+        &ik,
+        &Settings::default(),
+    )
+    .expect("the TO starts");
+    let c = t
+        .scene
+        .channels
+        .iter()
+        .position(|ch| ch.name == "box")
+        .expect("box channel");
+    let o = t
+        .scene
+        .objects
+        .iter()
+        .position(|ob| ob.name == "box")
+        .expect("box");
+    let slot = p
+        .kin
+        .movables
+        .iter()
+        .position(|&m| m == o)
+        .expect("movable");
+    let ph = p.kin.layout.knot_phase[0][c].expect("the box rests at the start");
+    let face = p.kin.layout.knots[0].values[c]
+        .env_id()
+        .and_then(|e| p.kin.face(e))
+        .expect("its support face");
+    assert!(
+        face.slot.is_none(),
+        "the floor is fixed: its frame is the world's"
+    );
+    let (at, base) = (v3(t.scene.objects[o].xyz), v3(t.scene.robot.base_xyz));
+    let mut to_robot = base - at;
+    to_robot.z = 0.0;
+    let to_robot = to_robot.normalize();
+    for (sign, says) in [
+        (
+            1.0,
+            "begins 0.20 m nearer the robot than the scene puts it, so the palms fall short",
+        ),
+        (
+            -1.0,
+            "begins 0.20 m farther from the robot than the scene puts it, so the plan comes too close",
+        ),
+    ] {
+        let d = to_robot * (0.2 * sign);
+        let mut moved = st.clone();
+        moved.kin.phase[ph][0] += d.dot(&face.u);
+        moved.kin.phase[ph][1] += d.dot(&face.v);
+        for a in 0..2 {
+            moved.kin.obj[0][slot][a] += d[a];
+        }
+        let (rows, _) = solver::sqp::Nlp::linearize(&p, &moved);
+        let start = rows
+            .iter()
+            .filter(|r| r.label.what == solver::ik::What::Start && r.label.channel == Some(c))
+            .max_by(|a, b| a.violation().total_cmp(&b.violation()))
+            .expect("the box's start rows");
+        assert!(start.violation() > 0.1, "{}", start.violation());
+        let text = solver::to::describe_row(&p, &moved, start);
+        assert!(text.contains(says), "{text}");
+        assert_eq!(solver::to::blamed_mode(&p, &plan, start), 9, "{text}");
+    }
+}
