@@ -107,10 +107,15 @@ pub fn mutate(parent: &str, feedback: &str, rng: &mut Rng) -> Option<Mutation> {
     if short || collides {
         choice = 0;
     }
-    match (
-        choice,
-        before.or_else(|| walks.get(rng.below(walks.len())).copied()),
-    ) {
+    // A contact short with no walk leading to it (PPP2's root grasps where it stands) gets
+    // a walk inserted before it (the fallback below), not a change to a later walk.
+    let lead = match before {
+        None if short && blamed.is_some() => None,
+        None => walks.get(rng.below(walks.len())).copied(),
+        w => w,
+    };
+    match (choice, lead) {
+        (0, None) if short => None,
         (0 | 1, Some(w)) => {
             let n = walk_steps(&lines[w])?;
             let up = if collides {
@@ -326,6 +331,36 @@ return plan
                 })
             })
             .collect()
+    }
+
+    #[test]
+    fn a_contact_short_with_no_walk_before_it_gets_one() {
+        // PPP2's root: the grasp at line 3, where the robot stands.
+        let p = P.replacen("walk(plan, 2)\n", "", 1);
+        let fb = "The trajectory optimisation did not converge (Infeasible after 70 iterations): reach of left_ee in mode 1, violated by 0.0899. (mode 1 comes from append_mode at line 3)";
+        let counts: std::collections::BTreeSet<String> = (0..16)
+            .map(|seed| {
+                let m = mutate(&p, fb, &mut Rng::new(seed)).unwrap();
+                let (lines, start, _) = block(&m.program);
+                // The new walk leads to the grasp; every other line is the parent's.
+                assert!(
+                    lines[start + 1].starts_with("append_mode(plan, left_ee=(15, 1)"),
+                    "{}",
+                    m.program
+                );
+                assert_eq!(
+                    join(&lines[..start]) + &join(&lines[start + 1..]),
+                    p,
+                    "{}",
+                    m.program
+                );
+                lines[start].clone()
+            })
+            .collect();
+        assert_eq!(
+            counts,
+            ["walk(plan, 1)".to_string(), "walk(plan, 2)".to_string()].into()
+        );
     }
 
     #[test]
