@@ -102,7 +102,7 @@ pub struct Report {
     /// The worst violated row, when not converged.
     pub worst: Option<String>,
     /// The mode the feedback blames when not converged: the worst row's, the sliding
-    /// contact's, or for a start row the first step's (the walk that falls short).
+    /// contact's, or for a start row the mode a repair changes ([`blamed_mode`]).
     pub failed_mode: Option<usize>,
     /// Stage durations, s.
     pub durations: Vec<f64>,
@@ -206,13 +206,14 @@ pub fn setup<'a>(
     Ok((p, st))
 }
 
-/// How far along the scene's start heading the base begins from where the scene puts it, m
-/// (positive: ahead).
-fn start_offset(p: &Problem, st: &problem::State) -> f64 {
+/// Where the base begins against where the scene puts it, in the scene's start heading:
+/// (ahead, to the left), m.
+fn start_offset(p: &Problem, st: &problem::State) -> (f64, f64) {
     let start = &p.kin.scene.robot;
     let q = &st.kin.q[0];
-    (q[0] - start.base_xyz[0]) * start.base_yaw.cos()
-        + (q[1] - start.base_xyz[1]) * start.base_yaw.sin()
+    let (dx, dy) = (q[0] - start.base_xyz[0], q[1] - start.base_xyz[1]);
+    let (c, s) = (start.base_yaw.cos(), start.base_yaw.sin());
+    (dx * c + dy * s, dy * c - dx * s)
 }
 
 /// The first mode that lifts or sets down a sole: the walk that a start moved ahead or
@@ -264,11 +265,19 @@ fn describe_start(p: &Problem, st: &problem::State, r: &Row, mode: usize) -> Str
     let scene = p.kin.scene;
     let head = format!("the start in mode {mode}, violated by {:.4}", r.violation());
     let Some(c) = r.label.channel else {
-        let ahead = start_offset(p, st);
-        if ahead.abs() < 0.01 {
+        let (ahead, left) = start_offset(p, st);
+        if ahead.abs().max(left.abs()) < 0.01 {
+            // The heading row: the sine of the turn.
             return format!(
                 "{head}: the base begins turned {:.0} degrees from the scene's start heading",
-                r.violation().to_degrees()
+                r.violation().clamp(0.0, 1.0).asin().to_degrees()
+            );
+        }
+        if left.abs() > ahead.abs() {
+            return format!(
+                "{head}: the base begins {:.2} m to the {} of where the scene puts it",
+                left.abs(),
+                if left > 0.0 { "left" } else { "right" }
             );
         }
         // The dynamics pulled the start toward (or away from) the contacts: the steps between

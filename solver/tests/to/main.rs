@@ -634,6 +634,48 @@ fn a_start_moved_along_the_heading_reads_as_steps_short_or_past() {
         // Mode 1 lifts the first sole.
         assert_eq!(solver::to::blamed_mode(&p, &plan, start), 1);
     }
+    // Sideways, it says which side and nothing of the steps' length.
+    let mut moved = st.clone();
+    moved.kin.q[0][0] -= 0.2 * yaw.sin();
+    moved.kin.q[0][1] += 0.2 * yaw.cos();
+    let (rows, _) = solver::sqp::Nlp::linearize(&p, &moved);
+    let start = rows
+        .iter()
+        .filter(|r| r.label.what == solver::ik::What::Start && r.label.channel.is_none())
+        .max_by(|a, b| a.violation().total_cmp(&b.violation()))
+        .expect("start rows");
+    let text = solver::to::describe_row(&p, &moved, start);
+    assert!(
+        text.contains("the base begins 0.20 m to the left of where the scene puts it")
+            && !text.contains("short")
+            && !text.contains("past"),
+        "{text}"
+    );
+    // Turned 0.3 rad about the vertical in place: the heading row, in degrees.
+    let mut turned = st.clone();
+    let (w, x, y, z) = {
+        let q = &st.kin.q[0];
+        (q[3], q[4], q[5], q[6])
+    };
+    let (c, s) = (0.15f64.cos(), 0.15f64.sin());
+    // (c, 0, 0, s) ⊗ (w, x, y, z).
+    turned.kin.q[0][3..7].copy_from_slice(&[
+        c * w - s * z,
+        c * x - s * y,
+        c * y + s * x,
+        c * z + s * w,
+    ]);
+    let (rows, _) = solver::sqp::Nlp::linearize(&p, &turned);
+    let start = rows
+        .iter()
+        .filter(|r| r.label.what == solver::ik::What::Start && r.label.channel.is_none())
+        .max_by(|a, b| a.violation().total_cmp(&b.violation()))
+        .expect("start rows");
+    let text = solver::to::describe_row(&p, &turned, start);
+    assert!(
+        text.contains("the base begins turned 17 degrees from the scene's start heading"),
+        "{text}"
+    );
 }
 
 /// A resting object the TO pulls toward the robot at the start says the palms fall short of
