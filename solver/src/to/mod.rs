@@ -246,15 +246,13 @@ pub fn blamed_mode(p: &Problem, plan: &ContactPlan, r: &Row) -> usize {
 
 /// The first mode in which a palm is on a face of object `o`.
 fn first_touch(plan: &ContactPlan, scene: &Scene, o: usize) -> Option<usize> {
-    let obj = &scene.objects[o];
-    let faces: Vec<u32> = obj.faces().iter().filter_map(|&f| obj.env_id(f)).collect();
     plan.modes.iter().position(|m| {
         scene.channels.iter().enumerate().any(|(c, ch)| {
             ch.kind == ChannelKind::Ee
                 && m.values
                     .get(c)
-                    .and_then(|v| v.env_id())
-                    .is_some_and(|e| faces.contains(&e))
+                    .and_then(|v| scene.feature(v.env_id()?))
+                    .is_some_and(|f| f.object == o)
         })
     })
 }

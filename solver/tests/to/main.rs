@@ -326,13 +326,21 @@ fn warm_start<'a>(
     model: &'a robots::Model,
     modes: usize,
 ) -> (solver::to::Problem<'a>, solver::to::problem::State) {
-    let p = plan(t, "parkour_pick_place_2.py", modes);
-    let ik = solver::ik::check(&t.scene, model, &p, &solver::ik::Settings::default());
+    setup(t, &plan(t, "parkour_pick_place_2.py", modes), model)
+}
+
+/// The TO's problem and warm start for `plan`, which the check must find feasible.
+fn setup<'a>(
+    t: &'a Task,
+    plan: &ContactPlan,
+    model: &'a robots::Model,
+) -> (solver::to::Problem<'a>, solver::to::problem::State) {
+    let ik = solver::ik::check(&t.scene, model, plan, &solver::ik::Settings::default());
     assert!(ik.feasible, "{}", ik.feedback);
     solver::to::setup(
         &t.scene,
         model,
-        &p,
+        plan,
         &t.goal().targets,
         &ik,
         &Settings::default(),
@@ -590,6 +598,22 @@ fn the_box_from_under_the_table_converges_and_its_physics_holds() {
     );
 }
 
+/// The most violated start row at `st` among those `keep` takes, and its feedback phrase.
+fn worst_start(
+    p: &solver::to::Problem,
+    st: &solver::to::problem::State,
+    keep: impl Fn(&solver::ik::problem::Row) -> bool,
+) -> (solver::ik::problem::Row, String) {
+    let (rows, _) = solver::sqp::Nlp::linearize(p, st);
+    let row = rows
+        .into_iter()
+        .filter(|r| r.label.what == solver::ik::What::Start && keep(r))
+        .max_by(|a, b| a.violation().total_cmp(&b.violation()))
+        .expect("start rows");
+    let text = solver::to::describe_row(p, st, &row);
+    (row, text)
+}
+
 /// A start the TO pulls ahead of the scene's says the steps fall short, one it pulls behind
 /// that they carry too far, and both blame the first step (the walk to change).
 #[test]
@@ -601,30 +625,14 @@ fn a_start_moved_along_the_heading_reads_as_steps_short_or_past() {
         .expect("task");
     let plan = plan(&t, "step_forward.py", usize::MAX);
     let model = robots::g1::model();
-    let ik = solver::ik::check(&t.scene, &model, &plan, &solver::ik::Settings::default());
-    assert!(ik.feasible, "{}", ik.feedback);
-    let (p, st) = solver::to::setup(
-        &t.scene,
-        &model,
-        &plan,
-        &t.goal().targets,
-        &ik,
-        &Settings::default(),
-    )
-    .expect("the TO starts");
+    let (p, st) = setup(&t, &plan, &model);
     let yaw = t.scene.robot.base_yaw;
     for (shift, side, fall) in [(0.25, "ahead of", "short of"), (-0.25, "behind", "past")] {
         let mut moved = st.clone();
         moved.kin.q[0][0] += shift * yaw.cos();
         moved.kin.q[0][1] += shift * yaw.sin();
-        let (rows, _) = solver::sqp::Nlp::linearize(&p, &moved);
-        let start = rows
-            .iter()
-            .filter(|r| r.label.what == solver::ik::What::Start)
-            .max_by(|a, b| a.violation().total_cmp(&b.violation()))
-            .expect("start rows");
+        let (start, text) = worst_start(&p, &moved, |_| true);
         assert!(start.violation() > 0.1, "{}", start.violation());
-        let text = solver::to::describe_row(&p, &moved, start);
         assert!(
             text.contains(&format!(
                 "the base begins 0.25 m {side} where the scene puts it"
@@ -632,19 +640,13 @@ fn a_start_moved_along_the_heading_reads_as_steps_short_or_past() {
             "{text}"
         );
         // Mode 1 lifts the first sole.
-        assert_eq!(solver::to::blamed_mode(&p, &plan, start), 1);
+        assert_eq!(solver::to::blamed_mode(&p, &plan, &start), 1);
     }
     // Sideways, it says which side and nothing of the steps' length.
     let mut moved = st.clone();
     moved.kin.q[0][0] -= 0.2 * yaw.sin();
     moved.kin.q[0][1] += 0.2 * yaw.cos();
-    let (rows, _) = solver::sqp::Nlp::linearize(&p, &moved);
-    let start = rows
-        .iter()
-        .filter(|r| r.label.what == solver::ik::What::Start && r.label.channel.is_none())
-        .max_by(|a, b| a.violation().total_cmp(&b.violation()))
-        .expect("start rows");
-    let text = solver::to::describe_row(&p, &moved, start);
+    let (_, text) = worst_start(&p, &moved, |r| r.label.channel.is_none());
     assert!(
         text.contains("the base begins 0.20 m to the left of where the scene puts it")
             && !text.contains("short")
@@ -665,13 +667,7 @@ fn a_start_moved_along_the_heading_reads_as_steps_short_or_past() {
         c * y + s * x,
         c * z + s * w,
     ]);
-    let (rows, _) = solver::sqp::Nlp::linearize(&p, &turned);
-    let start = rows
-        .iter()
-        .filter(|r| r.label.what == solver::ik::What::Start && r.label.channel.is_none())
-        .max_by(|a, b| a.violation().total_cmp(&b.violation()))
-        .expect("start rows");
-    let text = solver::to::describe_row(&p, &turned, start);
+    let (_, text) = worst_start(&p, &turned, |r| r.label.channel.is_none());
     assert!(
         text.contains("the base begins turned 17 degrees from the scene's start heading"),
         "{text}"
@@ -686,29 +682,9 @@ fn a_resting_object_moved_at_the_start_reads_as_palms_short_or_too_close() {
     // Four steps in (modes 1 to 8), the grasp (mode 9), the lift.
     let plan = plan(&t, "under_table_pick_place.py", 11);
     let model = robots::g1::model();
-    let ik = solver::ik::check(&t.scene, &model, &plan, &solver::ik::Settings::default());
-    assert!(ik.feasible, "{}", ik.feedback);
-    let (p, st) = solver::to::setup(
-        &t.scene,
-        &model,
-        &plan,
-        &t.goal().targets,
-        &ik,
-        &Settings::default(),
-    )
-    .expect("the TO starts");
-    let c = t
-        .scene
-        .channels
-        .iter()
-        .position(|ch| ch.name == "box")
-        .expect("box channel");
-    let o = t
-        .scene
-        .objects
-        .iter()
-        .position(|ob| ob.name == "box")
-        .expect("box");
+    let (p, st) = setup(&t, &plan, &model);
+    let c = t.scene.channel_index("box").expect("box channel");
+    let o = t.scene.object_index("box").expect("box");
     let slot = p
         .kin
         .movables
@@ -745,15 +721,9 @@ fn a_resting_object_moved_at_the_start_reads_as_palms_short_or_too_close() {
         for a in 0..2 {
             moved.kin.obj[0][slot][a] += d[a];
         }
-        let (rows, _) = solver::sqp::Nlp::linearize(&p, &moved);
-        let start = rows
-            .iter()
-            .filter(|r| r.label.what == solver::ik::What::Start && r.label.channel == Some(c))
-            .max_by(|a, b| a.violation().total_cmp(&b.violation()))
-            .expect("the box's start rows");
+        let (start, text) = worst_start(&p, &moved, |r| r.label.channel == Some(c));
         assert!(start.violation() > 0.1, "{}", start.violation());
-        let text = solver::to::describe_row(&p, &moved, start);
         assert!(text.contains(says), "{text}");
-        assert_eq!(solver::to::blamed_mode(&p, &plan, start), 9, "{text}");
+        assert_eq!(solver::to::blamed_mode(&p, &plan, &start), 9, "{text}");
     }
 }
