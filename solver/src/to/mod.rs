@@ -54,7 +54,11 @@ impl Default for Settings {
         Settings {
             knots_per_mode: 4,
             t_min: 0.2,
-            t_max: 3.0,
+            // A step-up while carrying (parkour_pick_place_1: the box held, one sole on the
+            // 0.6 m table, the other on the floor) keeps its contacts between knots only when
+            // its double-support mode takes longer than 3 s; at 3 s the SQP stalled with the
+            // palms 3 mm off at that mode (116 iterations), at 6 s it converges.
+            t_max: 6.0,
             mu: 0.6,
             w_jerk: 1e-4,
             w_force: 1e-3,

@@ -585,6 +585,20 @@ fn the_long_carry_converges_and_its_physics_holds() {
     );
 }
 
+/// A whole reference plan: the grasp, two steps carrying the box, the step-up onto table_low
+/// with the box held, one step on it, the place on the platform (15 modes). Its
+/// double-support mode of the step-up needs more than 3 s to keep the contacts in place.
+#[test]
+fn the_step_up_carrying_the_box_converges_and_its_physics_holds() {
+    whole_plan(
+        "parkour_pick_place_1/default/box_on_platform",
+        "parkour_pick_place_1.py",
+        15,
+        "box",
+        "platform",
+    );
+}
+
 /// A whole reference plan: four steps in, the grasp low under the table top, the lift, three
 /// steps back pulling the box out, the place on the table top and the release (19 modes).
 #[test]
