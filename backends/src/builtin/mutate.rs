@@ -273,11 +273,16 @@ return plan
     /// The counts the walk at `line` (1-based) takes in the children of `fb` over 16 seeds;
     /// every child must change that walk alone.
     fn walk_counts(fb: &str, line: usize) -> std::collections::BTreeSet<u32> {
+        walk_counts_in(P, fb, line)
+    }
+
+    /// [`walk_counts`] for the children of `parent`.
+    fn walk_counts_in(parent: &str, fb: &str, line: usize) -> std::collections::BTreeSet<u32> {
         (0..16)
             .map(|seed| {
-                let m = mutate(P, fb, &mut Rng::new(seed)).unwrap();
+                let m = mutate(parent, fb, &mut Rng::new(seed)).unwrap();
                 let (lines, _, _) = block(&m.program);
-                let (old, _, _) = block(P);
+                let (old, _, _) = block(parent);
                 assert_eq!(lines.len(), old.len(), "{}", m.program);
                 for (i, (a, b)) in lines.iter().zip(&old).enumerate() {
                     assert!(
@@ -304,6 +309,16 @@ return plan
     fn a_palm_short_of_its_place_in_the_to_lengthens_the_walk_before_it() {
         let fb = "band to (score 2.000): The full contact sequence is kinematically feasible (13 modes). The trajectory optimisation did not converge (Infeasible after 90 iterations): reach of left_ee in mode 1, violated by 0.0504. (mode 1 comes from append_mode at line 4)";
         assert_eq!(walk_counts(fb, 3), [3, 4].into());
+    }
+
+    #[test]
+    fn a_sole_short_at_a_step_lengthens_that_walk_not_an_earlier_one() {
+        // move_through_clutter: the builtin's root ends like this in the TO at its one-step
+        // carry of box_1 to the wall (line 10 here, after three steps at line 7); the child
+        // with that carry three steps long was valid.
+        let p = include_str!("../../../tests/fixtures/plans/move_through_clutter.py");
+        let fb = "band to (score 2.000): The full contact sequence is kinematically feasible (41 modes). The trajectory optimisation did not converge (Infeasible after 68 iterations): reach of right_sole in mode 10, violated by 0.0031. (mode 10 comes from walk(plan, 1) at line 10, step 1 of 1)";
+        assert_eq!(walk_counts_in(p, fb, 10), [2, 3].into());
     }
 
     #[test]
