@@ -10,8 +10,10 @@ use scenes::{SceneLibrary, TaskId};
 
 use crate::backend::{Backend, BoxFuture, Counters, Error, Event, Stats};
 use crate::types::{Purpose, Request, Response, Usage};
-use mutate::{Rng, mutate, same_block};
+use mutate::{Context, Movable, Rng, mutate, same_block};
 use planner::{Draft, Planner, Step};
+use scenes::geometry::Face;
+use scenes::scene::ChannelKind;
 
 /// The builtin backend's model id.
 pub const MODEL: &str = "builtin-planner/1";
@@ -57,8 +59,9 @@ impl Builtin {
                 if parent.trim().is_empty() || *parent_score < 1.0 {
                     return Ok(draft().reply(scene));
                 }
+                let ctx = context(scene, task.goal());
                 let changed = |rng: &mut Rng| {
-                    mutate(parent, parent_feedback, rng).map_or_else(
+                    mutate(parent, parent_feedback, &ctx, rng).map_or_else(
                         || draft().reply(scene),
                         |m| format!("Change: {}.\n\n```python\n{}```\n", m.note, m.program),
                     )
@@ -79,6 +82,42 @@ impl Builtin {
                 }
             }
         }
+    }
+}
+
+/// What the mutations read of `scene` and `goal`: the objects the goal places, the movable
+/// ones with their grasp faces and the surface under them, the fixed tops.
+fn context(scene: &scenes::Scene, goal: &scenes::Goal) -> Context {
+    let goal_objects = goal
+        .discrete
+        .iter()
+        .filter(|g| matches!(scene.channels[g.channel].kind, ChannelKind::Object(_)))
+        .map(|g| scene.channels[g.channel].name.clone())
+        .collect();
+    let movables = (0..scene.objects.len())
+        .filter(|&o| scene.objects[o].is_movable())
+        .filter_map(|o| {
+            let c = scene.object_channel(o)?;
+            let ob = &scene.objects[o];
+            Some(Movable {
+                name: scene.channels[c].name.clone(),
+                faces: (ob.env_id(Face::Left)?, ob.env_id(Face::Right)?),
+                rests_on: scene
+                    .initial_support(o)
+                    .and_then(|s| scene.objects[s].env_id(Face::Top)),
+            })
+        })
+        .collect();
+    let tops = scene
+        .objects
+        .iter()
+        .filter(|o| !o.is_movable())
+        .filter_map(|o| o.env_id(Face::Top))
+        .collect();
+    Context {
+        goal_objects,
+        movables,
+        tops,
     }
 }
 
@@ -244,5 +283,38 @@ mod tests {
                 .expect("reply")
                 .text
         );
+    }
+
+    #[test]
+    fn the_mutations_context_names_obstacles_and_their_faces_from_the_scene() {
+        let lib = SceneLibrary::builtin().expect("scenes");
+        let task = |id: &str| lib.task(&TaskId::parse(id).expect("id")).expect("task");
+        let t = task("move_through_clutter/default/reach_exit");
+        let ctx = context(&t.scene, t.goal());
+        assert!(ctx.goal_objects.is_empty(), "{:?}", ctx.goal_objects);
+        let faces: Vec<(&str, (u32, u32), Option<u32>)> = ctx
+            .movables
+            .iter()
+            .map(|m| (m.name.as_str(), m.faces, m.rests_on))
+            .collect();
+        // Its ids: box_1 15..20, box_2 21..26 (top, left, front, right, back, bottom), the
+        // faces the reference plan grasps; both stand on the floor's top (1).
+        assert_eq!(
+            faces,
+            [("box_1", (16, 18), Some(1)), ("box_2", (22, 24), Some(1))]
+        );
+        // The floor, the exit and the two walls.
+        assert_eq!(ctx.tops.len(), 4, "{:?}", ctx.tops);
+        // Every child a valid clutter plan gets still runs and keeps the static rules.
+        for seed in 0..32 {
+            let program = include_str!("../../../tests/fixtures/plans/move_through_clutter.py");
+            let m = mutate(program, "band valid", &ctx, &mut Rng::new(seed)).expect("child");
+            let (plan, _) = evaluate(&t.scene, &m.program, &Limits::default())
+                .unwrap_or_else(|e| panic!("{}: {e:?}\n{}", m.note, m.program));
+            let broken = scenes::rules::check(&t.scene, &plan);
+            assert!(broken.is_empty(), "{}: {broken:?}\n{}", m.note, m.program);
+        }
+        let t = task("climb_table_box/default/on_table_with_box");
+        assert_eq!(context(&t.scene, t.goal()).goal_objects, ["box"]);
     }
 }

@@ -1,6 +1,8 @@
 //! Structural mutations of a plan program, driven by the parent's feedback: step counts,
-//! hand-assisted step-ups, the face pair of a grasp. They edit the program's text, so they
-//! apply to any parent, builtin-written or not.
+//! hand-assisted step-ups, the face pair of a grasp, and the relocations of movable obstacles
+//! (one inserted for an obstacle a body part collides with, one removed, two swapped in
+//! order, one set on another support surface). They edit the program's text, so they apply
+//! to any parent, builtin-written or not.
 
 use std::fmt::Write;
 
@@ -70,6 +72,235 @@ fn blamed_line(feedback: &str) -> Option<usize> {
     digits.parse().ok()
 }
 
+/// What the mutations know of the task beyond the program's text.
+#[derive(Clone, Debug, Default)]
+pub struct Context {
+    /// Channel names of the objects the goal places: their placements stay.
+    pub goal_objects: Vec<String>,
+    /// The movable objects.
+    pub movables: Vec<Movable>,
+    /// Env ids of the top faces of the fixed objects: the surfaces an obstacle may go on.
+    pub tops: Vec<u32>,
+}
+
+/// A movable object, as a relocation of it is written.
+#[derive(Clone, Debug)]
+pub struct Movable {
+    /// Its channel name.
+    pub name: String,
+    /// Env ids of its left and right faces (the pair of a two-hand grasp across it).
+    pub faces: (u32, u32),
+    /// Env id of the top face it rests on in the scene, if any.
+    pub rests_on: Option<u32>,
+}
+
+/// A relocation of an obstacle in the block: the grasp, the lift, the carry, the place, the
+/// release (0-based line indices).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Relocation<'a> {
+    /// The obstacle's channel name.
+    name: &'a str,
+    /// The walk that leads to the grasp, if the line before it is one.
+    approach: Option<usize>,
+    /// The grasp.
+    grasp: usize,
+    /// The place: `name=(6, E, 1)`.
+    place: usize,
+    /// The release after it.
+    release: usize,
+}
+
+/// The object a `name=()` line lifts.
+fn lifted(line: &str) -> Option<&str> {
+    line.trim()
+        .strip_prefix("append_mode(plan, ")?
+        .strip_suffix("=())")
+        .filter(|n| !n.contains(['=', ',', ' ']))
+}
+
+/// The relocations of obstacles (movable objects the goal does not place) in `lines[start..end]`.
+fn relocations<'a>(
+    lines: &[String],
+    start: usize,
+    end: usize,
+    ctx: &'a Context,
+) -> Vec<Relocation<'a>> {
+    let mut out = Vec::new();
+    for i in start..end.saturating_sub(1) {
+        let l = &lines[i];
+        if !(l.contains("left_ee=(") && l.contains("right_ee=(") && !l.contains("left_ee=()")) {
+            continue;
+        }
+        let Some(m) = lifted(&lines[i + 1])
+            .and_then(|n| ctx.movables.iter().find(|m| m.name == n))
+            .filter(|m| !ctx.goal_objects.contains(&m.name))
+        else {
+            continue;
+        };
+        let set = format!("append_mode(plan, {}=(6, ", m.name);
+        let Some(place) = (i + 2..end).find(|&j| lines[j].trim().starts_with(&set)) else {
+            continue;
+        };
+        let Some(release) =
+            (place + 1..end).find(|&j| lines[j].contains("left_ee=(), right_ee=()"))
+        else {
+            continue;
+        };
+        let approach = (i > start && walk_steps(&lines[i - 1]).is_some()).then(|| i - 1);
+        out.push(Relocation {
+            name: &m.name,
+            approach,
+            grasp: i,
+            place,
+            release,
+        });
+    }
+    out
+}
+
+/// Merges a walk at `i` into a walk right before it (their steps summed).
+fn merge_walks(lines: &mut Vec<String>, i: usize) {
+    if i == 0 || i >= lines.len() {
+        return;
+    }
+    if let (Some(a), Some(b)) = (walk_steps(&lines[i - 1]), walk_steps(&lines[i])) {
+        let ind = indent(&lines[i - 1]).to_string();
+        lines[i - 1] = format!("{ind}walk(plan, {})", a.saturating_add(b));
+        lines.remove(i);
+    }
+}
+
+/// Removes one relocation (the grasp through the release; the walks around it merge).
+fn remove_relocation(
+    lines: &mut Vec<String>,
+    start: usize,
+    end: usize,
+    ctx: &Context,
+    rng: &mut Rng,
+) -> Option<String> {
+    let rs = relocations(lines, start, end, ctx);
+    let r = *rs.get(rng.below(rs.len()))?;
+    let note = format!(
+        "relocation of {} at lines {}-{} removed",
+        r.name,
+        r.grasp + 1,
+        r.release + 1
+    );
+    lines.drain(r.grasp..=r.release);
+    merge_walks(lines, r.grasp);
+    Some(note)
+}
+
+/// Swaps two consecutive relocations, each with the walk that leads to it.
+fn swap_relocations(
+    lines: &mut Vec<String>,
+    start: usize,
+    end: usize,
+    ctx: &Context,
+    rng: &mut Rng,
+) -> Option<String> {
+    let rs = relocations(lines, start, end, ctx);
+    if rs.len() < 2 {
+        return None;
+    }
+    let k = rng.below(rs.len() - 1);
+    let (a, b) = (rs[k], rs[k + 1]);
+    let (a0, b0) = (a.approach.unwrap_or(a.grasp), b.approach.unwrap_or(b.grasp));
+    // Only relocations that follow each other directly (nothing between them but walks);
+    // an LLM's program may interleave two.
+    if b0 <= a.release || (a.release + 1..b0).any(|j| walk_steps(&lines[j]).is_none()) {
+        return None;
+    }
+    let first: Vec<String> = lines[a0..=a.release].to_vec();
+    let middle: Vec<String> = lines[a.release + 1..b0].to_vec();
+    let second: Vec<String> = lines[b0..=b.release].to_vec();
+    let swapped: Vec<String> = second.into_iter().chain(middle).chain(first).collect();
+    lines.splice(a0..=b.release, swapped);
+    Some(format!("relocations of {} and {} swapped", a.name, b.name))
+}
+
+/// Sets one relocated obstacle on another fixed top than the one its place names.
+fn other_support(
+    lines: &mut [String],
+    start: usize,
+    end: usize,
+    ctx: &Context,
+    rng: &mut Rng,
+) -> Option<String> {
+    let rs = relocations(lines, start, end, ctx);
+    let r = *rs.get(rng.below(rs.len()))?;
+    let now: u32 = lines[r.place]
+        .split("=(6, ")
+        .nth(1)?
+        .split(',')
+        .next()?
+        .trim()
+        .parse()
+        .ok()?;
+    let others: Vec<u32> = ctx.tops.iter().copied().filter(|&e| e != now).collect();
+    let &e = others.get(rng.below(others.len()))?;
+    let ind = indent(&lines[r.place]).to_string();
+    lines[r.place] = format!("{ind}append_mode(plan, {}=(6, {e}, 1))", r.name);
+    Some(format!(
+        "{} set on env_id {e} instead of {now} at line {}",
+        r.name,
+        r.place + 1
+    ))
+}
+
+/// For feedback that a body part collides with an obstacle the plan never moves: its
+/// relocation (a step to it, the grasp across it, the lift, a step, the place on the surface
+/// it stood on, the release) inserted before the walk at `at` that ran into it.
+fn insert_relocation(
+    lines: &mut Vec<String>,
+    at: usize,
+    feedback: &str,
+    ctx: &Context,
+    start: usize,
+    end: usize,
+) -> Option<String> {
+    let moved: Vec<&str> = relocations(lines, start, end, ctx)
+        .iter()
+        .map(|r| r.name)
+        .collect();
+    let m = ctx.movables.iter().find(|m| {
+        !ctx.goal_objects.contains(&m.name)
+            && !moved.contains(&m.name.as_str())
+            && [
+                format!("collides with {}", m.name),
+                format!("collision with {}", m.name),
+            ]
+            .iter()
+            .any(|k| {
+                feedback.find(k.as_str()).is_some_and(|i| {
+                    // The whole name: box_1 is not box_10.
+                    !feedback[i + k.len()..].starts_with(|c: char| c.is_alphanumeric() || c == '_')
+                })
+            })
+    })?;
+    let support = m.rests_on?;
+    // The blamed line comes from the feedback: inside the block whatever it says.
+    let at = at.clamp(start, end);
+    let ind = lines.get(at).map_or("", |l| indent(l)).to_string();
+    let (l, r) = m.faces;
+    let name = &m.name;
+    let block = [
+        "walk(plan, 1)".to_string(),
+        format!("append_mode(plan, left_ee=({l}, 1), right_ee=({r}, 1))"),
+        format!("append_mode(plan, {name}=())"),
+        "walk(plan, 1)".to_string(),
+        format!("append_mode(plan, {name}=(6, {support}, 1))"),
+        "append_mode(plan, left_ee=(), right_ee=())".to_string(),
+    ];
+    for (k, b) in block.into_iter().enumerate() {
+        lines.insert(at + k, format!("{ind}{b}"));
+    }
+    Some(format!(
+        "{name}, which the walk at line {} runs into, relocated before it",
+        at + 1
+    ))
+}
+
 /// What a mutation did, for the reply's first line.
 pub struct Mutation {
     /// The new program.
@@ -80,7 +311,7 @@ pub struct Mutation {
 
 /// One structural change of `parent` that its `feedback` suggests (or a random one when the
 /// feedback names nothing to act on).
-pub fn mutate(parent: &str, feedback: &str, rng: &mut Rng) -> Option<Mutation> {
+pub fn mutate(parent: &str, feedback: &str, ctx: &Context, rng: &mut Rng) -> Option<Mutation> {
     let (mut lines, start, end) = block(parent);
     let walks: Vec<usize> = (start..end)
         .filter(|&i| walk_steps(&lines[i]).is_some())
@@ -103,9 +334,29 @@ pub fn mutate(parent: &str, feedback: &str, rng: &mut Rng) -> Option<Mutation> {
     // The TO's start row: "the plan's steps fall past its contacts" (the base begins behind
     // the scene's start), the walk carries too far.
     let collides = f.contains("collid") || f.contains("too close") || f.contains("fall past");
+    // Running into an obstacle that the plan never moves: move it out of the way first.
+    if collides
+        && let Some(at) = before.or(blamed)
+        && let Some(note) = insert_relocation(&mut lines, at, feedback, ctx, start, end)
+    {
+        return Some(Mutation {
+            program: join(&lines),
+            note,
+        });
+    }
     let mut choice = rng.below(4);
     if short || collides {
         choice = 0;
+    }
+    // A failure inside a relocation that is neither a reach nor a collision (where it is
+    // set down): that relocation is edited.
+    let in_relocation = blamed.is_some_and(|b| {
+        relocations(&lines, start, end, ctx)
+            .iter()
+            .any(|r| (r.grasp..=r.release).contains(&b))
+    });
+    if in_relocation && !short && !collides {
+        choice = 2;
     }
     // A contact short with no walk leading to it (PPP2's root grasps where it stands) gets
     // a walk inserted before it (the fallback below), not a change to a later walk.
@@ -145,10 +396,25 @@ pub fn mutate(parent: &str, feedback: &str, rng: &mut Rng) -> Option<Mutation> {
                 note,
             })
         }
-        (2, _) => toggle_assist(&mut lines, start, end, rng).map(|note| Mutation {
-            program: join(&lines),
-            note,
-        }),
+        (2, _) => {
+            // A plan that relocates obstacles has those edited as often as its step-ups.
+            let kind = if relocations(&lines, start, end, ctx).is_empty() {
+                0
+            } else {
+                rng.below(4)
+            };
+            match kind {
+                1 => remove_relocation(&mut lines, start, end, ctx, rng),
+                2 => swap_relocations(&mut lines, start, end, ctx, rng),
+                3 => other_support(&mut lines, start, end, ctx, rng),
+                _ => None,
+            }
+            .or_else(|| toggle_assist(&mut lines, start, end, rng))
+            .map(|note| Mutation {
+                program: join(&lines),
+                note,
+            })
+        }
         _ => swap_hands(&mut lines, start, end, rng).map(|note| Mutation {
             program: join(&lines),
             note,
@@ -280,7 +546,7 @@ return plan
     fn walk_counts_in(parent: &str, fb: &str, line: usize) -> std::collections::BTreeSet<u32> {
         (0..16)
             .map(|seed| {
-                let m = mutate(parent, fb, &mut Rng::new(seed)).unwrap();
+                let m = mutate(parent, fb, &Context::default(), &mut Rng::new(seed)).unwrap();
                 let (lines, _, _) = block(&m.program);
                 let (old, _, _) = block(parent);
                 assert_eq!(lines.len(), old.len(), "{}", m.program);
@@ -337,7 +603,7 @@ return plan
     fn first_walk_shortened(fb: &str) -> std::collections::BTreeSet<u32> {
         (0..16)
             .map(|seed| {
-                let m = mutate(P, fb, &mut Rng::new(seed)).unwrap();
+                let m = mutate(P, fb, &Context::default(), &mut Rng::new(seed)).unwrap();
                 let (lines, start, _) = block(&m.program);
                 walk_steps(&lines[start]).unwrap_or_else(|| {
                     // Two steps fewer leaves no walk: the line goes, and only it.
@@ -355,7 +621,7 @@ return plan
         let fb = "The trajectory optimisation did not converge (Infeasible after 70 iterations): reach of left_ee in mode 1, violated by 0.0899. (mode 1 comes from append_mode at line 3)";
         let counts: std::collections::BTreeSet<String> = (0..16)
             .map(|seed| {
-                let m = mutate(&p, fb, &mut Rng::new(seed)).unwrap();
+                let m = mutate(&p, fb, &Context::default(), &mut Rng::new(seed)).unwrap();
                 let (lines, start, _) = block(&m.program);
                 // The new walk leads to the grasp; every other line is the parent's.
                 assert!(
@@ -390,8 +656,51 @@ return plan
         for n in ["0", "4294967295"] {
             let p = P.replace("walk(plan, 2)", &format!("walk(plan, {n})"));
             for seed in 0..8 {
-                assert!(mutate(&p, fb, &mut Rng::new(seed)).is_some());
-                assert!(mutate(&p, "0.5 m short", &mut Rng::new(seed)).is_some());
+                assert!(mutate(&p, fb, &Context::default(), &mut Rng::new(seed)).is_some());
+                assert!(
+                    mutate(&p, "0.5 m short", &Context::default(), &mut Rng::new(seed)).is_some()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn relocation_edits_survive_odd_programs_and_feedback() {
+        let mut ctx = clutter();
+        ctx.movables.push(Movable {
+            name: "crate".into(),
+            faces: (30, 32),
+            rests_on: Some(1),
+        });
+        // Two grasps interleaved (box_2 taken up before box_1 is released), a place with no
+        // release, a blamed line far past the end.
+        let odd = "plan = {}
+# EVOLVE-BLOCK-START
+append_mode(plan, left_ee=(16, 1), right_ee=(18, 1))
+append_mode(plan, box_1=())
+append_mode(plan, left_ee=(22, 1), right_ee=(24, 1))
+append_mode(plan, box_2=())
+append_mode(plan, box_1=(6, 3, 1))
+append_mode(plan, left_ee=(), right_ee=())
+append_mode(plan, box_2=(6, x, 1))
+append_mode(plan, left_ee=(), right_ee=())
+walk(plan, 2)
+append_mode(plan, left_ee=(16, 1), right_ee=(18, 1))
+append_mode(plan, box_1=())
+append_mode(plan, box_1=(6, 9, 1))
+# EVOLVE-BLOCK-END
+";
+        for fb in [
+            "band valid",
+            "pelvis collides with box_2. (mode 3 comes from walk at line 4000000000)",
+            "pelvis collides with crate. (mode 3 comes from walk at line 4000000000)",
+            "box_1 cannot rest there. (mode 2 comes from append_mode at line 7)",
+        ] {
+            // With no walk before it, the blamed line itself is where an insertion goes.
+            for p in [odd.to_string(), odd.replace("walk(plan, 2)\n", "")] {
+                for seed in 0..32 {
+                    assert!(mutate(&p, fb, &ctx, &mut Rng::new(seed)).is_some(), "{fb}");
+                }
             }
         }
     }
@@ -416,11 +725,198 @@ return plan
         swap_hands(&mut lines, 2, 11, &mut Rng::new(0)).unwrap();
         assert!(join(&lines).contains("left_ee=(17, 1), right_ee=(15, 1)"));
         // Same seed, same child; the feedback-free mutations vary with the seed.
-        let a = mutate(P, "band ik", &mut Rng::new(5)).unwrap().program;
-        assert_eq!(a, mutate(P, "band ik", &mut Rng::new(5)).unwrap().program);
+        let a = mutate(P, "band ik", &Context::default(), &mut Rng::new(5))
+            .unwrap()
+            .program;
+        assert_eq!(
+            a,
+            mutate(P, "band ik", &Context::default(), &mut Rng::new(5))
+                .unwrap()
+                .program
+        );
         let kinds: std::collections::BTreeSet<String> = (0..20)
-            .map(|s| mutate(P, "band ik", &mut Rng::new(s)).unwrap().program)
+            .map(|s| {
+                mutate(P, "band ik", &Context::default(), &mut Rng::new(s))
+                    .unwrap()
+                    .program
+            })
             .collect();
         assert!(kinds.len() >= 3, "{}", kinds.len());
+    }
+
+    /// move_through_clutter's reference plan: box_1 onto the left wall top, box_2 onto the
+    /// right one, then out to the exit.
+    const CLUTTER: &str = include_str!("../../../tests/fixtures/plans/move_through_clutter.py");
+
+    /// The clutter scene as the mutations see it (env ids as in its scene file).
+    fn clutter() -> Context {
+        let m = |name: &str, faces| Movable {
+            name: name.into(),
+            faces,
+            rests_on: Some(1),
+        };
+        Context {
+            goal_objects: Vec::new(),
+            movables: vec![m("box_1", (16, 18)), m("box_2", (22, 24))],
+            tops: vec![1, 2, 3, 9],
+        }
+    }
+
+    /// The evolve block's lines of `src`, trimmed.
+    fn block_lines(src: &str) -> Vec<String> {
+        let (l, start, end) = block(src);
+        l[start..end].iter().map(|x| x.trim().to_string()).collect()
+    }
+
+    #[test]
+    fn relocations_are_found_for_obstacles_only() {
+        let ctx = clutter();
+        let (lines, start, end) = block(CLUTTER);
+        let rs = relocations(&lines, start, end, &ctx);
+        let names: Vec<&str> = rs.iter().map(|r| r.name).collect();
+        assert_eq!(names, ["box_1", "box_2"]);
+        assert!(lines[rs[0].place].contains("box_1=(6, 3, 1)"));
+        assert!(lines[rs[1].release].contains("left_ee=(), right_ee=()"));
+        // An object the goal places is not an obstacle to relocate.
+        let goal = Context {
+            goal_objects: vec!["box_1".into()],
+            ..clutter()
+        };
+        let names: Vec<&str> = relocations(&lines, start, end, &goal)
+            .iter()
+            .map(|r| r.name)
+            .collect();
+        assert_eq!(names, ["box_2"]);
+    }
+
+    #[test]
+    fn a_relocation_is_removed_and_its_walks_merge() {
+        let ctx = clutter();
+        // The seed that draws the first relocation.
+        let (lines, note) = (0..16)
+            .find_map(|seed| {
+                let (mut lines, start, end) = block(CLUTTER);
+                let note = remove_relocation(&mut lines, start, end, &ctx, &mut Rng::new(seed))?;
+                note.contains("box_1").then_some((lines, note))
+            })
+            .unwrap();
+        let child = block_lines(&join(&lines));
+        let old = block_lines(CLUTTER);
+        assert!(note.contains("box_1"), "{note}");
+        assert!(!child.iter().any(|l| l.contains("box_1")), "{child:?}");
+        // The three steps to box_1 and the four after its release are one walk of seven;
+        // box_2's relocation and the rest are the parent's.
+        assert_eq!(child[0], "walk(plan, 7)");
+        assert_eq!(child[1..], old[old.len() - (child.len() - 1)..]);
+    }
+
+    #[test]
+    fn two_relocations_swap_with_the_walks_that_lead_to_them() {
+        let ctx = clutter();
+        let (mut lines, start, end) = block(CLUTTER);
+        let note = swap_relocations(&mut lines, start, end, &ctx, &mut Rng::new(0)).unwrap();
+        assert!(note.contains("box_1 and box_2"), "{note}");
+        let child = block_lines(&join(&lines));
+        let old = block_lines(CLUTTER);
+        // box_2's four steps and relocation, then box_1's three steps and relocation.
+        assert_eq!(child[..6], old[6..12]);
+        assert_eq!(child[6..12], old[..6]);
+        assert_eq!(child[12..], old[12..]);
+    }
+
+    #[test]
+    fn a_relocated_obstacle_goes_on_another_top() {
+        let ctx = clutter();
+        let mut seen = std::collections::BTreeSet::new();
+        for seed in 0..64 {
+            let (mut lines, start, end) = block(CLUTTER);
+            other_support(&mut lines, start, end, &ctx, &mut Rng::new(seed)).unwrap();
+            let changed: Vec<(String, String)> = block_lines(&join(&lines))
+                .into_iter()
+                .zip(block_lines(CLUTTER))
+                .filter(|(a, b)| a != b)
+                .collect();
+            assert_eq!(changed.len(), 1, "{changed:?}");
+            seen.insert(changed[0].0.clone());
+        }
+        // Never the top it had; every other top, for either box, by the seed.
+        assert!(!seen.contains("append_mode(plan, box_1=(6, 3, 1))"));
+        assert!(
+            seen.contains("append_mode(plan, box_1=(6, 9, 1))"),
+            "{seen:?}"
+        );
+        assert!(
+            seen.contains("append_mode(plan, box_2=(6, 3, 1))"),
+            "{seen:?}"
+        );
+        assert!(
+            seen.contains("append_mode(plan, box_1=(6, 1, 1))"),
+            "{seen:?}"
+        );
+    }
+
+    #[test]
+    fn a_collision_with_an_unmoved_obstacle_relocates_it_before_the_walk() {
+        // The clutter plan without box_2's relocation: the five steps on run into it.
+        let (mut lines, start, end) = block(CLUTTER);
+        let ctx = clutter();
+        let r = relocations(&lines, start, end, &ctx)[1];
+        lines.drain(r.approach.unwrap()..=r.release);
+        let parent = join(&lines);
+        let walk = block_lines(&parent)
+            .iter()
+            .rposition(|l| l == "walk(plan, 5)")
+            .unwrap();
+        let line = block(&parent).1 + walk + 1;
+        let fb = format!(
+            "IK infeasible at mode 21 (of 25); mode 0 is the scene's initial state. Mode 21 fails: pelvis collides with box_2 (0.12 m too close). (mode 21 comes from walk(plan, 5) at line {line}, step 1 of 5)"
+        );
+        let m = mutate(&parent, &fb, &ctx, &mut Rng::new(0)).unwrap();
+        assert!(m.note.contains("box_2"), "{}", m.note);
+        let child = block_lines(&m.program);
+        let at = walk;
+        assert_eq!(
+            child[at..at + 7],
+            [
+                "walk(plan, 1)",
+                "append_mode(plan, left_ee=(22, 1), right_ee=(24, 1))",
+                "append_mode(plan, box_2=())",
+                "walk(plan, 1)",
+                "append_mode(plan, box_2=(6, 1, 1))",
+                "append_mode(plan, left_ee=(), right_ee=())",
+                "walk(plan, 5)",
+            ]
+        );
+        // Running into box_1, which the plan does relocate, or into a box_10 it does not
+        // know, is a walk too long, as before.
+        for other in ["box_1", "box_10"] {
+            let fb = fb.replace("box_2", other);
+            let m = mutate(&parent, &fb, &ctx, &mut Rng::new(0)).unwrap();
+            assert!(m.note.starts_with("walk of 5 steps"), "{other}: {}", m.note);
+        }
+    }
+
+    #[test]
+    fn a_plan_with_relocations_has_them_edited_among_its_random_mutations() {
+        let ctx = clutter();
+        let notes: Vec<String> = (0..64)
+            .map(|seed| {
+                mutate(CLUTTER, "band valid", &ctx, &mut Rng::new(seed))
+                    .unwrap()
+                    .note
+            })
+            .collect();
+        for kind in ["removed", "swapped", "instead of", "palms", "walk of"] {
+            assert!(notes.iter().any(|n| n.contains(kind)), "{kind}: {notes:?}");
+        }
+        // Without relocations the draws are those of before: the same children as with an
+        // empty context.
+        for seed in 0..16 {
+            assert_eq!(
+                mutate(P, "band valid", &ctx, &mut Rng::new(seed)).map(|m| m.program),
+                mutate(P, "band valid", &Context::default(), &mut Rng::new(seed))
+                    .map(|m| m.program)
+            );
+        }
     }
 }
