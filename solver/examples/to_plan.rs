@@ -46,6 +46,21 @@ fn main() {
     let model = robots::g1::model();
     let ik = solver::ik::check(&task.scene, &model, &plan, &ik_settings);
     eprintln!("ik: feasible {} in {:.2} s", ik.feasible, ik.solve_time);
+    // BALANCE=m warm-starts the TO from the check with the CoM m inside the support (what
+    // `to::Settings::balanced_start` does), when that is feasible.
+    let ik = match std::env::var("BALANCE").ok().and_then(|v| v.parse().ok()) {
+        Some(m) => match solver::ik::balanced(&task.scene, &model, &plan, &ik_settings, m) {
+            Some(b) => {
+                eprintln!("balanced start: feasible in {:.2} s", b.solve_time);
+                b
+            }
+            None => {
+                eprintln!("balanced start: infeasible, the check's report is the start");
+                ik
+            }
+        },
+        None => ik,
+    };
     let targets = &task.goal().targets;
     if let Ok((p, _)) = solver::to::setup(&task.scene, &model, &plan, targets, &ik, &settings) {
         let counts: Vec<usize> = p.forces.iter().map(|f| f.len()).collect();

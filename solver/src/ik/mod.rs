@@ -93,11 +93,11 @@ fn attempt(
     model: &Model,
     plan: &ContactPlan,
     n: usize,
-    settings: &Settings,
+    (settings, weights): (&Settings, &Weights),
     warm: Option<&State>,
 ) -> Attempt {
     let layout = plan::layout(&plan.modes[..n]);
-    let mut problem = Problem::new(scene, model, layout.clone(), Weights::default());
+    let mut problem = Problem::new(scene, model, layout.clone(), weights.clone());
     problem.soft_mode = n.checked_sub(1);
     let state = match warm {
         // A solution of a shorter prefix, continued by the guess (see `guess::extend`).
@@ -153,8 +153,37 @@ fn trace_knots(p: &Problem, state: &State, status: Status, rows: &[Row]) {
     }
 }
 
+/// The whole `plan` solved with the quasi-static balance rows (the CoM `margin` m inside
+/// the support region of every knot's contacts), `None` when that is infeasible. The
+/// check's verdict leaves balance to the TO (DESIGN.md section 5); this is a start for it.
+pub fn balanced(
+    scene: &Scene,
+    model: &Model,
+    plan: &ContactPlan,
+    settings: &Settings,
+    margin: f64,
+) -> Option<Report> {
+    let weights = Weights {
+        balance: Some(margin),
+        ..Weights::default()
+    };
+    Some(check_with(scene, model, plan, settings, &weights)).filter(|r| r.feasible)
+}
+
 /// Checks `plan` (whose mode 0 is the scene's initial mode) for kinematic feasibility.
 pub fn check(scene: &Scene, model: &Model, plan: &ContactPlan, settings: &Settings) -> Report {
+    check_with(scene, model, plan, settings, &Weights::default())
+}
+
+/// [`check`] with other weights and margins than the defaults.
+pub fn check_with(
+    scene: &Scene,
+    model: &Model,
+    plan: &ContactPlan,
+    settings: &Settings,
+    weights: &Weights,
+) -> Report {
+    let settings = (settings, weights);
     let t0 = Instant::now();
     let k = plan.modes.len();
     let full = attempt(scene, model, plan, k, settings, None);
@@ -401,6 +430,11 @@ fn cause_of(
         What::Dynamics(_) | What::Friction | What::VelocityLimit | What::PositionLimit => (
             "numerical",
             "a TO row in the kinematic check".to_string(),
+            None,
+        ),
+        What::Balance => (
+            "balance",
+            format!("the centre of mass is {amount:.3} m outside the support of the contacts"),
             None,
         ),
         What::Start => (

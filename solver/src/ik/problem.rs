@@ -44,6 +44,8 @@ pub enum What {
     VelocityLimit,
     /// TO: a joint position over its limit between two knots.
     PositionLimit,
+    /// The CoM over the support region of the knot's contacts (the balance option).
+    Balance,
 }
 
 /// Where a row comes from.
@@ -108,6 +110,36 @@ pub fn face_coords(face: &FaceRef, holder_inv: &Se3, point: &Vec3, heading: &Vec
 /// Corners of a robot box within this distance of its nearest point become rows too, m.
 const CORNER_BAND: f64 = 0.002;
 
+/// Indices of the convex hull of the points' xy, counter-clockwise (monotone chain).
+fn hull_xy(pts: &[(Vec3, usize)]) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..pts.len()).collect();
+    idx.sort_by(|&i, &j| {
+        let (a, b) = (pts[i].0, pts[j].0);
+        a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y))
+    });
+    let cross = |o: usize, a: usize, b: usize| {
+        let (o, a, b) = (pts[o].0, pts[a].0, pts[b].0);
+        (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x)
+    };
+    let mut h: Vec<usize> = Vec::new();
+    for pass in 0..2 {
+        let base = h.len();
+        let order: Vec<usize> = if pass == 0 {
+            idx.clone()
+        } else {
+            idx.iter().rev().copied().collect()
+        };
+        for &i in &order {
+            while h.len() >= base + 2 && cross(h[h.len() - 2], h[h.len() - 1], i) <= 1e-12 {
+                h.pop();
+            }
+            h.push(i);
+        }
+        h.pop();
+    }
+    h
+}
+
 fn collision_row(k: usize, value: f64, jac: Vec<(usize, f64)>, a: String, b: String) -> Row {
     Row {
         value,
@@ -139,6 +171,9 @@ pub struct Weights {
     pub activation: f64,
     /// Margin of contact points inside their faces, m.
     pub inside_margin: f64,
+    /// Quasi-static balance: the CoM at least this far inside the support region of each
+    /// knot's contacts, m; `None` (the default) leaves balance to the TO.
+    pub balance: Option<f64>,
 }
 
 impl Default for Weights {
@@ -151,6 +186,7 @@ impl Default for Weights {
             self_clearance: 0.0,
             activation: 0.08,
             inside_margin: 0.01,
+            balance: None,
         }
     }
 }
@@ -430,12 +466,14 @@ impl<'a> Problem<'a> {
             j3a: Matrix3xX::zeros(self.model.nv),
             j3b: Matrix3xX::zeros(self.model.nv),
         };
+        let mut com = robots::CenterOfMass::new(self.model);
         for k in 0..self.vars.knots {
             robots::forward_kinematics(self.model, &mut kin.data, &state.q[k]);
             robots::compute_joint_jacobians(self.model, &kin.data, &mut kin.jac);
             self.contact_rows(state, k, &mut kin, &mut rows);
             self.object_rows(state, k, &mut rows);
             self.collision_rows(state, k, &mut kin, &mut rows);
+            self.balance_rows(k, &mut kin, &mut com, &mut rows);
             if k > 0 {
                 self.sweep_rows(state, k, &mut rows);
             }
@@ -557,6 +595,90 @@ impl<'a> Problem<'a> {
                     label: label(What::Heading),
                 });
             }
+        }
+    }
+
+    /// The balance option: the CoM's ground projection inside the convex hull of the knot's
+    /// supporting points (sole corners, palms on upward faces), one row per hull edge.
+    fn balance_rows(
+        &self,
+        k: usize,
+        kin: &mut KnotKin,
+        com: &mut robots::CenterOfMass,
+        rows: &mut Vec<Row>,
+    ) {
+        let Some(margin) = self.weights.balance else {
+            return;
+        };
+        let mut pts: Vec<(Vec3, usize)> = Vec::new();
+        for (c, ch) in self.scene.channels.iter().enumerate() {
+            let ContactValue::Env { env_id } = self.layout.knots[k].values[c] else {
+                continue;
+            };
+            let (Some(frame), Some(face)) = (self.contact_frame(c), self.face(env_id)) else {
+                continue;
+            };
+            // Holders turn about z only: the face's normal z is the world's.
+            if face.normal.z < 0.7 {
+                continue;
+            }
+            let body_pose = &kin.data.body_pose[frame.body];
+            if ch.kind == ChannelKind::Sole {
+                for p in frame.corners(body_pose) {
+                    pts.push((p, frame.body));
+                }
+            } else {
+                pts.push((frame.world_pose(body_pose).trans, frame.body));
+            }
+        }
+        let hull = hull_xy(&pts);
+        if hull.len() < 3 {
+            return;
+        }
+        robots::com_jacobian(self.model, &kin.data, com);
+        let c = com.com;
+        let nv = self.model.nv;
+        for e in 0..hull.len() {
+            let (a, ba) = pts[hull[e]];
+            let (b, bb) = pts[hull[(e + 1) % hull.len()]];
+            let d = Vec3::new(b.x - a.x, b.y - a.y, 0.0);
+            let l = d.norm();
+            if l < 1e-9 {
+                continue;
+            }
+            // Counter-clockwise hull: the inside is on the left. The value is the CoM's
+            // distance from the edge's line, (d × w) / |d| with w = c − a, differentiated
+            // in c, a and b (the edge turns as its corners move).
+            let n = Vec3::new(-d.y / l, d.x / l, 0.0);
+            let w = Vec3::new(c.x - a.x, c.y - a.y, 0.0);
+            let dist = n.dot(&w);
+            robots::point_jacobian(self.model, &kin.jac, ba, &a, &mut kin.j3a);
+            robots::point_jacobian(self.model, &kin.jac, bb, &b, &mut kin.j3b);
+            let mut jac = Vec::with_capacity(nv);
+            for j in 0..nv {
+                let (ja, jb) = (
+                    Vec3::new(kin.j3a[(0, j)], kin.j3a[(1, j)], 0.0),
+                    Vec3::new(kin.j3b[(0, j)], kin.j3b[(1, j)], 0.0),
+                );
+                let jc = Vec3::new(com.jacobian[(0, j)], com.jacobian[(1, j)], 0.0);
+                let dd = jb - ja;
+                let x =
+                    n.dot(&(jc - ja)) + (w.y * dd.x - w.x * dd.y) / l - dist * d.dot(&dd) / (l * l);
+                if x != 0.0 {
+                    jac.push((self.vars.robot(k, j), x));
+                }
+            }
+            rows.push(Row {
+                value: dist - margin,
+                jac,
+                eq: false,
+                label: Label {
+                    knot: k,
+                    channel: None,
+                    env_id: None,
+                    what: What::Balance,
+                },
+            });
         }
     }
 
@@ -1260,6 +1382,23 @@ mod tests {
     /// Every row's and cost's gradient against central differences of the state update.
     #[test]
     fn row_gradients_match_finite_differences() {
+        gradients(Weights::default(), |r| {
+            !matches!(r.label.what, What::Collision(..))
+        });
+    }
+
+    #[test]
+    fn balance_row_gradients_match_finite_differences() {
+        let w = Weights {
+            balance: Some(0.02),
+            ..Weights::default()
+        };
+        gradients(w, |r| r.label.what == What::Balance);
+    }
+
+    /// The worst gradient error of the rows `keep` picks, on the PPP2 reference plan's
+    /// perturbed warm start.
+    fn gradients(weights: Weights, keep: impl Fn(&Row) -> bool) {
         let lib = scenes::SceneLibrary::builtin().expect("scenes");
         let task = lib
             .task(
@@ -1275,17 +1414,17 @@ mod tests {
         let (plan, _) = evaluate(&task.scene, &src, &Limits::default()).expect("runs");
         let model = robots::g1::model();
         let layout = super::super::plan::layout(&plan.modes);
-        let p = Problem::new(&task.scene, &model, layout, Weights::default());
+        let p = Problem::new(&task.scene, &model, layout, weights);
         let state = super::super::guess::warm_start(&p, &plan);
         let state = crate::sqp::check::bump(&p, &state, 7, 0.05);
+        let (rows, _) = p.linearize(&state);
+        assert!(rows.iter().any(&keep), "no row to check");
         // Every variable of a few knots and every phase variable.
         let vars: Vec<usize> = (0..p.vars.stride)
             .chain(6 * p.vars.stride..7 * p.vars.stride)
             .chain(p.vars.phase_offset[0]..p.vars.n)
             .collect();
-        let worst = crate::sqp::check::worst_gradient_error(&p, &state, &vars, |r: &Row| {
-            !matches!(r.label.what, What::Collision(..))
-        });
+        let worst = crate::sqp::check::worst_gradient_error(&p, &state, &vars, keep);
         assert!(
             worst.0 < 1e-5,
             "worst gradient error {:e}: {}",

@@ -47,6 +47,10 @@ pub struct Settings {
     pub max_drift: f64,
     /// Sticking rows: a contact pinned at both knots of an interval is pinned at its midpoint.
     pub sticking: bool,
+    /// Warm-start from a kinematic check with the quasi-static balance rows at this margin
+    /// (m), when that check is feasible, instead of from the report given; `None` uses the
+    /// report. Off by default until the benchmark plans and searches are measured with it.
+    pub balanced_start: Option<f64>,
 }
 
 impl Default for Settings {
@@ -80,6 +84,7 @@ impl Default for Settings {
             fps: FPS,
             max_drift: 0.01,
             sticking: true,
+            balanced_start: None,
         }
     }
 }
@@ -362,6 +367,10 @@ pub fn optimize(
     settings: &Settings,
 ) -> Result<Report, ToError> {
     let t0 = Instant::now();
+    let balanced = settings
+        .balanced_start
+        .and_then(|m| ik::balanced(scene, model, plan, &ik::Settings::default(), m));
+    let ik = balanced.as_ref().unwrap_or(ik);
     let (p, st) = setup(scene, model, plan, targets, ik, settings)?;
     let out = sqp::solve(&p, st, &settings.sqp);
     let (rows, _) = sqp::Nlp::values(&p, &out.state).unwrap_or_default();

@@ -425,3 +425,84 @@ fn box_stacking_reference_plan_is_feasible() {
         last.objects
     );
 }
+
+/// How far the CoM of `q` lies inside the ground projection of the supports that `values`
+/// (one knot's contact values) name: sole corners, and palms on top faces. Negative outside.
+/// Brute force over point pairs, so that it shares nothing with the solver's hull.
+fn com_margin(
+    scene: &scenes::Scene,
+    model: &robots::Model,
+    q: &[f64],
+    values: &[scenes::ContactValue],
+) -> Option<f64> {
+    let mut data = robots::Data::new(model);
+    robots::forward_kinematics(model, &mut data, q);
+    let mut pts: Vec<Vec3> = Vec::new();
+    for (c, ch) in scene.channels.iter().enumerate() {
+        let Some(f) = values[c].env_id().and_then(|e| scene.feature(e)) else {
+            continue;
+        };
+        let Some(frame) = model.contacts.iter().find(|f| f.channel == ch.name) else {
+            continue;
+        };
+        let body = &data.body_pose[frame.body];
+        match ch.kind {
+            ChannelKind::Sole => pts.extend(frame.corners(body)),
+            ChannelKind::Ee if f.face == scenes::geometry::Face::Top => {
+                pts.push(frame.world_pose(body).trans)
+            }
+            _ => {}
+        }
+    }
+    let com = robots::center_of_mass(model, &data, &mut robots::CenterOfMass::new(model));
+    let cross = |o: Vec3, a: Vec3, b: Vec3| (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x);
+    let mut margin: Option<f64> = None;
+    for &a in &pts {
+        for &b in &pts {
+            let l = ((b.x - a.x).powi(2) + (b.y - a.y).powi(2)).sqrt();
+            // A hull edge, counter-clockwise: every point on its left.
+            if l < 1e-6 || pts.iter().any(|&p| cross(a, b, p) < -1e-9) {
+                continue;
+            }
+            let d = cross(a, b, com) / l;
+            margin = Some(margin.map_or(d, |m: f64| m.min(d)));
+        }
+    }
+    margin
+}
+
+#[test]
+fn the_balanced_start_keeps_the_com_over_the_support_where_the_check_does_not() {
+    let id = "parkour_pick_place_1/default/box_on_platform";
+    let t = task(id);
+    let (plan, plain) = run(id, "parkour_pick_place_1.py");
+    assert!(plain.feasible, "{}", plain.feedback);
+    let model = robots::g1::model();
+    let margin = 0.02;
+    let b = solver::ik::balanced(&t.scene, &model, &plan, &Settings::default(), margin)
+        .expect("the step-up is feasible with the CoM over its supports");
+    let layout = solver::ik::plan::layout(&plan.modes);
+    let worst = |r: &Report| {
+        r.knots
+            .iter()
+            .enumerate()
+            .filter_map(|(k, kn)| {
+                com_margin(&t.scene, &model, &kn.q, &layout.knots[k].values).map(|m| (m, k))
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .expect("knots with supports")
+    };
+    let (wb, kb) = worst(&b);
+    eprintln!("balanced: CoM at least {wb:.4} m inside (knot {kb})");
+    assert!(wb > margin - 3e-3, "knot {kb}: the CoM is {wb:.4} m inside");
+    // The check alone leaves balance to the TO: its CoM leaves the support (by 0.33 m at
+    // one knot of this plan).
+    let (wp, kp) = worst(&plain);
+    eprintln!("check: CoM at least {wp:.4} m inside (knot {kp})");
+    assert!(
+        wp < 0.0,
+        "knot {kp}: the check's CoM is {wp:.4} m inside already"
+    );
+    // And the balanced knots keep every contact, limit and clearance the check does.
+    verify(id, &plan, &b);
+}
