@@ -8,6 +8,7 @@
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 
 pub mod collision;
+pub mod com_shift;
 pub mod ik;
 pub mod qp;
 pub mod sqp;

@@ -69,6 +69,10 @@ pub struct Settings {
     /// The TO turns it on; the kinematic check keeps clarabel, whose small QPs it solves
     /// faster today and whose verdicts the reference plans were tuned on.
     pub structured: bool,
+    /// `None`: stop at the first feasible iterate (the check and the TO). `Some(r)`: keep
+    /// minimising the cost while feasible, until an accepted step changes it by less than the
+    /// fraction `r` (for comparisons with optimisers that converge to a KKT point).
+    pub optimality: Option<f64>,
 }
 
 impl Default for Settings {
@@ -81,6 +85,7 @@ impl Default for Settings {
             damping: 1e-2,
             qp_iter: 60,
             structured: false,
+            optimality: None,
         }
     }
 }
@@ -145,6 +150,16 @@ fn cost(costs: &[Square]) -> f64 {
         .iter()
         .map(|c| 0.5 * c.weight * c.value * c.value)
         .sum()
+}
+
+/// `costs` with their weights multiplied by `k`.
+fn scaled(mut costs: Vec<Square>, k: f64) -> Vec<Square> {
+    if k != 1.0 {
+        for c in &mut costs {
+            c.weight *= k;
+        }
+    }
+    costs
 }
 
 fn violation<P: Nlp>(p: &P, rows: &[Row]) -> f64 {
@@ -239,6 +254,7 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
     let mut rho = settings.rho;
     let mut damping = settings.damping;
     let (mut rows, mut costs) = p.linearize(&state);
+    let mut cost_scale = 1.0;
     let mut iterations = 0;
     let mut rejected = 0;
     // The violation `WINDOW` iterations ago (reset with ρ): accepted steps that only creep
@@ -249,7 +265,20 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
     let mut status = Status::IterationLimit;
     while iterations < settings.max_iter {
         iterations += 1;
-        let restoring = max_violation(&rows) < RESTORE;
+        // A minimisation near feasibility rescales the cost to order one: ρ then compares
+        // with multipliers of that order, where a cost of order 1e-4 against ρ = 50 had the
+        // merit reject the steps along the constraints (the Maratos effect) 1e-4 short of the
+        // optimum.
+        if settings.optimality.is_some() && cost_scale == 1.0 && max_violation(&rows) < RESTORE {
+            let c = cost(&costs);
+            if c > 0.0 {
+                cost_scale = 1.0 / c;
+                costs = scaled(costs, cost_scale);
+            }
+        }
+        // Minimising the cost to the end keeps the costs in the model throughout.
+        let restoring = settings.optimality.is_none() && max_violation(&rows) < RESTORE;
+        let cost_before = cost(&costs);
         let merit_of = |rows: &[Row], costs: &[Square]| {
             let c = if restoring { 0.0 } else { cost(costs) };
             c + rho * violation(p, rows)
@@ -257,7 +286,7 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
         let merit = merit_of(&rows, &costs);
         let model_costs: &[Square] = if restoring { &[] } else { &costs };
         let tq = Instant::now();
-        let qp = build_qp(
+        let mut qp = build_qp(
             p,
             &state,
             &rows,
@@ -266,6 +295,9 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
             damping,
             settings.structured,
         );
+        if settings.optimality.is_some() {
+            qp.set_tolerances(crate::qp::TIGHT);
+        }
         let (qs, sol) = qp.solve(settings.qp_iter);
         if trace {
             eprintln!(
@@ -311,6 +343,7 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
                 let cheap = p.values(&trial);
                 let values_only = cheap.is_some();
                 let (trial_rows, trial_costs) = cheap.unwrap_or_else(|| p.linearize(&trial));
+                let trial_costs = scaled(trial_costs, cost_scale);
                 let trial_merit = merit_of(&trial_rows, &trial_costs);
                 if trace {
                     eprintln!(
@@ -320,7 +353,8 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
                 // The model is convex along the step, so α·predicted bounds its decrease.
                 if merit - trial_merit >= 0.1 * alpha * predicted {
                     (rows, costs) = if values_only {
-                        p.linearize(&trial)
+                        let (r, c) = p.linearize(&trial);
+                        (r, scaled(c, cost_scale))
                     } else {
                         (trial_rows, trial_costs)
                     };
@@ -328,15 +362,53 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
                     accepted = true;
                     break;
                 }
+                // A minimisation's full step along curved constraints leaves them violated to
+                // second order; a correction back onto them (the rows at the trial, their
+                // gradients here) keeps the step's decrease (Nocedal & Wright, 18.3).
+                if alpha == 1.0 && settings.optimality.is_some() && trial_rows.len() == rows.len() {
+                    let soc: Vec<Row> = rows
+                        .iter()
+                        .zip(&trial_rows)
+                        .map(|(r, t)| Row {
+                            value: t.value,
+                            ..r.clone()
+                        })
+                        .collect();
+                    let mut qp = build_qp(p, &trial, &soc, &[], rho, damping, settings.structured);
+                    qp.set_tolerances(crate::qp::TIGHT);
+                    let (cs, c) = qp.solve(settings.qp_iter);
+                    if cs == QpStatus::Solved {
+                        let corrected = p.step(&trial, &c[..p.n()], 1.0);
+                        let (cr, cc) = p.linearize(&corrected);
+                        let cc = scaled(cc, cost_scale);
+                        let corrected_merit = merit_of(&cr, &cc);
+                        if trace {
+                            eprintln!("  corrected: merit {merit:.5} -> {corrected_merit:.5}");
+                        }
+                        if merit - corrected_merit >= 0.1 * predicted {
+                            (rows, costs) = (cr, cc);
+                            state = corrected;
+                            accepted = true;
+                            break;
+                        }
+                    }
+                }
             }
         }
         if accepted {
             rejected = 0;
             damping = (damping / 3.0).max(1e-6);
-            // A feasibility check: stop at the first feasible iterate.
+            // A feasibility check stops at the first feasible iterate; a minimisation once
+            // a feasible step no longer changes the cost.
             if max_violation(&rows) <= settings.tol {
-                status = Status::Feasible;
-                break;
+                let now = cost(&costs);
+                let done = settings
+                    .optimality
+                    .is_none_or(|r| (cost_before - now).abs() <= r * now.abs());
+                if done {
+                    status = Status::Feasible;
+                    break;
+                }
             }
         } else {
             rejected += 1;
@@ -344,14 +416,22 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
         }
         // Stalled: a negligible step, or five rejections in a row (the model no longer
         // predicts the merit, so more damping only shrinks the step).
-        let small = step_norm < 1e-5 || predicted.abs() < 1e-7 * (1.0 + merit);
+        let minimising = settings.optimality.is_some() && max_violation(&rows) <= settings.tol;
+        // A minimisation judges the predicted decrease against the cost's own scale.
+        let small = match settings.optimality {
+            Some(r) if minimising => predicted.abs() <= r * merit.abs(),
+            _ => step_norm < 1e-5 || predicted.abs() < 1e-7 * (1.0 + merit),
+        };
         let mut creeping = false;
-        if iterations - window.0 >= WINDOW {
+        if iterations - window.0 >= WINDOW && !minimising {
             let (sum, max) = (violation(p, &rows), max_violation(&rows));
             creeping = sum > (1.0 - PROGRESS) * window.1 || max > (1.0 - PROGRESS) * window.2;
             window = (iterations, sum, max);
         }
-        if small || creeping || rejected >= STALL || damping > 1e5 {
+        // A minimisation lets the damping grow on rejections until a step is accepted: the
+        // merit rejects long steps along curved constraints, short ones it accepts.
+        let stalled = rejected >= STALL && !minimising;
+        if small || creeping || stalled || damping > 1e5 {
             window = (iterations, violation(p, &rows), max_violation(&rows));
             rejected = 0;
             if max_violation(&rows) <= settings.tol {
@@ -451,5 +531,90 @@ pub(crate) mod check {
             }
         }
         worst
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ik::problem::{Label, What};
+
+    /// min (x − 2)² + (y − 1)² on the unit circle: the optimum is (2, 1)/√5 with cost
+    /// (√5 − 1)², the cost scaled by `k`.
+    struct Circle {
+        k: f64,
+    }
+
+    impl Nlp for Circle {
+        type State = Vec<f64>;
+        fn n(&self) -> usize {
+            2
+        }
+        fn linearize(&self, s: &Vec<f64>) -> (Vec<Row>, Vec<Square>) {
+            let (x, y) = (s[0], s[1]);
+            let label = Label {
+                knot: 0,
+                channel: None,
+                env_id: None,
+                what: What::Reach,
+            };
+            let row = Row {
+                value: x * x + y * y - 1.0,
+                jac: vec![(0, 2.0 * x), (1, 2.0 * y)],
+                eq: true,
+                label,
+            };
+            let sq = |value, i| Square {
+                value,
+                jac: vec![(i, 1.0)],
+                weight: 2.0 * self.k,
+            };
+            (vec![row], vec![sq(x - 2.0, 0), sq(y - 1.0, 1)])
+        }
+        fn step(&self, s: &Vec<f64>, d: &[f64], scale: f64) -> Vec<f64> {
+            vec![s[0] + scale * d[0], s[1] + scale * d[1]]
+        }
+        fn bounds(&self, _: &Vec<f64>, _: &mut Qp) {}
+        fn name(&self) -> &'static str {
+            "circle"
+        }
+    }
+
+    #[test]
+    fn a_minimisation_reaches_the_optimum_where_a_feasibility_check_stops_short() {
+        let best = (5f64.sqrt() - 1.0).powi(2);
+        let at = [2.0 / 5f64.sqrt(), 1.0 / 5f64.sqrt()];
+        // A cost of order 1e-4, as the TO's jerk, is where ρ = 500 met the Maratos effect.
+        for k in [1.0, 1e-4] {
+            let p = Circle { k };
+            let start = vec![0.6, 0.8];
+            let first = solve(&p, start.clone(), &Settings::default());
+            assert_eq!(first.status, Status::Feasible);
+            let (_, c) = p.linearize(&first.state);
+            let first_cost = cost(&c) / k;
+            let opt = Settings {
+                optimality: Some(1e-10),
+                tol: 1e-8,
+                ..Settings::default()
+            };
+            let out = solve(&p, start, &opt);
+            assert_eq!(out.status, Status::Feasible, "k {k}");
+            let (_, c) = p.linearize(&out.state);
+            let got = cost(&c) / k;
+            assert!(
+                (got - best).abs() < 1e-7 * best,
+                "k {k}: cost {got}, optimum {best}"
+            );
+            assert!(
+                (out.state[0] - at[0]).abs() < 1e-5 && (out.state[1] - at[1]).abs() < 1e-5,
+                "k {k}: {:?}",
+                out.state
+            );
+            // Stopping at the first feasible point leaves the cost well above the optimum.
+            assert!(
+                first_cost > best * 1.01,
+                "k {k}: first feasible cost {first_cost}"
+            );
+        }
     }
 }

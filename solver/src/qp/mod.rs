@@ -31,6 +31,8 @@ pub struct Qp {
     eq: Vec<Linear>,
     le: Vec<Linear>,
     stage: Vec<Option<usize>>,
+    /// Stopping tolerances; `None`: [`TOLERANCES`].
+    tolerances: Option<ipm::Tolerances>,
 }
 
 impl Qp {
@@ -67,6 +69,15 @@ impl Qp {
     /// The stage of variable `i`.
     pub fn stage(&self, i: usize) -> Option<usize> {
         self.stage.get(i).copied().flatten()
+    }
+
+    /// Solves to `tolerances` instead of [`TOLERANCES`].
+    pub fn set_tolerances(&mut self, tolerances: ipm::Tolerances) {
+        self.tolerances = Some(tolerances);
+    }
+
+    fn tolerances(&self) -> ipm::Tolerances {
+        self.tolerances.unwrap_or(TOLERANCES)
     }
 
     /// Adds `value` to `P[i][j]` (and its mirror; give each off-diagonal pair once).
@@ -139,7 +150,7 @@ impl Qp {
             le: &self.le,
             stage: &stage,
         };
-        let s = ipm::solve(&problem, max_iter, TOLERANCES);
+        let s = ipm::solve(&problem, max_iter, self.tolerances());
         (s.status, s.x)
     }
 
@@ -165,13 +176,14 @@ impl Qp {
         if !self.le.is_empty() {
             cones.push(SupportedConeT::NonnegativeConeT(self.le.len()));
         }
+        let tol = self.tolerances();
         let settings = match DefaultSettingsBuilder::default()
             .verbose(false)
             .max_iter(max_iter)
             .presolve_enable(false)
-            .tol_gap_abs(TOLERANCES.gap_abs)
-            .tol_gap_rel(TOLERANCES.gap_rel)
-            .tol_feas(TOLERANCES.feas)
+            .tol_gap_abs(tol.gap_abs)
+            .tol_gap_rel(tol.gap_rel)
+            .tol_feas(tol.feas)
             // Refinement cost a quarter of the solve time and changed no SQP step measurably.
             .iterative_refinement_enable(false)
             .build()
@@ -200,10 +212,18 @@ pub const STRUCTURED_MIN_STAGES: usize = 20;
 
 /// SQP steps need a few digits, not eight: 1e-6 took a third more interior-point iterations
 /// and a third more time over the bench, for the same verdicts.
-const TOLERANCES: ipm::Tolerances = ipm::Tolerances {
+pub const TOLERANCES: ipm::Tolerances = ipm::Tolerances {
     feas: 1e-5,
     gap_abs: 1e-4,
     gap_rel: 1e-4,
+};
+
+/// The QP tolerances of a minimisation to a KKT point ([`crate::sqp::Settings::optimality`]):
+/// an objective of order 1e-4 needs its QPs solved far below [`TOLERANCES`]' gap.
+pub const TIGHT: ipm::Tolerances = ipm::Tolerances {
+    feas: 1e-9,
+    gap_abs: 1e-10,
+    gap_rel: 1e-9,
 };
 
 /// A CSC matrix from (row, col, value) triplets, duplicates summed.
