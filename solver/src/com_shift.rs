@@ -64,8 +64,9 @@ impl Default for Settings {
                 // Minimise to a KKT point, as IPOPT does: the TO stops at the first feasible
                 // iterate, 9.8 % above this problem's optimum.
                 optimality: Some(1e-8),
-                // Clarabel: with 21 knots the structured interior point took 68 iterations
-                // and 38 s to the optimum, clarabel 11 and 2.9 s.
+                // Clarabel: at the minimisation's tight tolerances the structured interior
+                // point failed about one QP in three here (46 iterations and 35 s to the
+                // optimum, clarabel 7 and 2.0 s).
                 structured: false,
                 // The check's first penalty: at the TO's 50 the cost, scaled to order one,
                 // held the rows 0.018 off for five iterations until ρ rose (11 iterations
@@ -510,7 +511,7 @@ impl<'a> Problem<'a> {
                 vals[24 + r] - t,
                 j,
                 true,
-                label(last, What::Balance),
+                label(last, What::Dynamics("com target")),
             );
         }
         // Costs: jerk, posture, forces.

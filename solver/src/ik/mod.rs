@@ -434,7 +434,10 @@ fn cause_of(
         ),
         What::Balance => (
             "balance",
-            format!("the centre of mass is {amount:.3} m outside the support of the contacts"),
+            // The row keeps the CoM a margin inside the support: the amount is the shortfall.
+            format!(
+                "the centre of mass is {amount:.3} m short of the balance margin inside the support of the contacts"
+            ),
             None,
         ),
         What::Start => (
