@@ -162,6 +162,15 @@ fn scaled(mut costs: Vec<Square>, k: f64) -> Vec<Square> {
     costs
 }
 
+/// Whether `a` and `b` are the same rows (kind, knot, constraint) in the same order, as a
+/// second-order correction needs.
+fn same_rows(a: &[Row], b: &[Row]) -> bool {
+    a.len() == b.len()
+        && a.iter().zip(b).all(|(r, t)| {
+            r.eq == t.eq && r.label.knot == t.label.knot && r.label.what == t.label.what
+        })
+}
+
 fn violation<P: Nlp>(p: &P, rows: &[Row]) -> f64 {
     rows.iter().map(|r| p.row_weight(r) * r.violation()).sum()
 }
@@ -255,6 +264,7 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
     let mut damping = settings.damping;
     let (mut rows, mut costs) = p.linearize(&state);
     let mut cost_scale = 1.0;
+    let mut rescaled = false;
     let mut iterations = 0;
     let mut rejected = 0;
     // The violation `WINDOW` iterations ago (reset with ρ): accepted steps that only creep
@@ -269,12 +279,13 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
         // with multipliers of that order, where a cost of order 1e-4 against ρ = 50 had the
         // merit reject the steps along the constraints (the Maratos effect) 1e-4 short of the
         // optimum.
-        if settings.optimality.is_some() && cost_scale == 1.0 && max_violation(&rows) < RESTORE {
+        if settings.optimality.is_some() && !rescaled && max_violation(&rows) < RESTORE {
             let c = cost(&costs);
             if c > 0.0 {
                 cost_scale = 1.0 / c;
                 costs = scaled(costs, cost_scale);
             }
+            rescaled = true;
         }
         // Minimising the cost to the end keeps the costs in the model throughout.
         let restoring = settings.optimality.is_none() && max_violation(&rows) < RESTORE;
@@ -365,7 +376,7 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
                 // A minimisation's full step along curved constraints leaves them violated to
                 // second order; a correction back onto them (the rows at the trial, their
                 // gradients here) keeps the step's decrease (Nocedal & Wright, 18.3).
-                if alpha == 1.0 && settings.optimality.is_some() && trial_rows.len() == rows.len() {
+                if alpha == 1.0 && settings.optimality.is_some() && same_rows(&rows, &trial_rows) {
                     let soc: Vec<Row> = rows
                         .iter()
                         .zip(&trial_rows)
