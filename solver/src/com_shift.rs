@@ -21,7 +21,7 @@ use crate::to::problem::GRAVITY;
 pub const NQ: usize = 35;
 /// Sole corners carrying a force (four per sole).
 pub const CORNERS: usize = 8;
-/// Values of [`Problem::knot_values`]: corners (24), CoM (3), sole poses (12), momentum (6).
+/// Values of [`Problem::knot_values_at`]: corners (24), CoM (3), sole poses (12), momentum (6).
 pub const KNOT_VALUES: usize = 45;
 const STRIDE: usize = NQ + NQ + 3 * CORNERS + NQ;
 /// Forward-difference step of the configuration derivatives.
@@ -45,7 +45,7 @@ pub struct Settings {
     pub w_posture: f64,
     /// Weight of the squared corner forces (in robot weights).
     pub w_force: f64,
-    /// SQP settings (the TO's).
+    /// SQP settings: the TO's, set to minimise (below).
     pub sqp: sqp::Settings,
 }
 
@@ -62,7 +62,7 @@ impl Default for Settings {
             w_force: to.w_force,
             sqp: sqp::Settings {
                 // Minimise to a KKT point, as IPOPT does: the TO stops at the first feasible
-                // iterate, 9.8 % above this problem's optimum.
+                // iterate, 9.7 % above this problem's optimum.
                 optimality: Some(1e-8),
                 // Clarabel: at the minimisation's tight tolerances the structured interior
                 // point failed about one QP in three here (46 iterations and 35 s to the
@@ -207,7 +207,7 @@ impl<'a> Problem<'a> {
         [c[0] + self.settings.shift[0], c[1] + self.settings.shift[1]]
     }
 
-    /// [`KNOT_VALUES`] at coordinates `x` and rates `v` (see the private `knot_values`).
+    /// The [`KNOT_VALUES`] at coordinates `x` and rates `v`: corners, CoM, sole poses, momentum.
     pub fn knot_values_at(&self, x: &[f64], v: &[f64]) -> [f64; KNOT_VALUES] {
         self.knot_values(x, v, &mut self.work(), false)
     }
