@@ -12,7 +12,7 @@ use robots::spatial::{Mat3, Vec3, rpy_to_matrix};
 use robots::{Centroidal, Data, Model, centroidal_map, forward_kinematics};
 use serde_json::{Value, json};
 
-use crate::ik::problem::{Label, Row, Square, What};
+use crate::ik::problem::{Row, Square, What, knot_row};
 use crate::qp::Qp;
 use crate::sqp::{self, Nlp};
 use crate::to::problem::GRAVITY;
@@ -288,7 +288,7 @@ impl<'a> Problem<'a> {
         if !jac {
             return (base, Vec::new());
         }
-        let map = w.amap.clone();
+        // The differences leave `w.amap` (the base point's) as it is: they skip the map.
         let mut d = vec![[0.0; NQ]; KNOT_VALUES];
         let mut xp = x.to_vec();
         for i in 0..NQ {
@@ -299,7 +299,6 @@ impl<'a> Problem<'a> {
                 d[r][i] = (o - b) / FD;
             }
         }
-        w.amap = map;
         (base, d)
     }
 
@@ -309,20 +308,11 @@ impl<'a> Problem<'a> {
         let mut w = self.work();
         let mut rows = Vec::new();
         let mut costs = Vec::new();
-        let label = |knot: usize, what: What| Label {
-            knot,
-            channel: None,
-            env_id: None,
-            what,
+        let push = |rows: &mut Vec<Row>, value, j: Vec<(usize, f64)>, eq, (k, what)| {
+            let j = if jac { j } else { Vec::new() };
+            rows.push(knot_row(k, value, j, eq, what))
         };
-        let push = |rows: &mut Vec<Row>, value, j: Vec<(usize, f64)>, eq, l| {
-            rows.push(Row {
-                value,
-                jac: if jac { j } else { Vec::new() },
-                eq,
-                label: l,
-            })
-        };
+        let label = |k: usize, what: What| (k, what);
         let knots: Vec<_> = (0..self.knots())
             .map(|k| {
                 let (q, v) = (self.q_var(k), self.v_var(k));

@@ -140,18 +140,23 @@ fn hull_xy(pts: &[(Vec3, usize)]) -> Vec<usize> {
     h
 }
 
-fn collision_row(k: usize, value: f64, jac: Vec<(usize, f64)>, a: String, b: String) -> Row {
+/// A row of knot `k` that no channel or feature owns (collisions, balance, the CoM shift's).
+pub(crate) fn knot_row(k: usize, value: f64, jac: Vec<(usize, f64)>, eq: bool, what: What) -> Row {
     Row {
         value,
         jac,
-        eq: false,
+        eq,
         label: Label {
             knot: k,
             channel: None,
             env_id: None,
-            what: What::Collision(a, b),
+            what,
         },
     }
+}
+
+fn collision_row(k: usize, value: f64, jac: Vec<(usize, f64)>, a: String, b: String) -> Row {
+    knot_row(k, value, jac, false, What::Collision(a, b))
 }
 
 /// Weights and margins of the problem.
@@ -668,17 +673,7 @@ impl<'a> Problem<'a> {
                     jac.push((self.vars.robot(k, j), x));
                 }
             }
-            rows.push(Row {
-                value: dist - margin,
-                jac,
-                eq: false,
-                label: Label {
-                    knot: k,
-                    channel: None,
-                    env_id: None,
-                    what: What::Balance,
-                },
-            });
+            rows.push(knot_row(k, dist - margin, jac, false, What::Balance));
         }
     }
 
