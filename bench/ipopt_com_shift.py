@@ -286,7 +286,9 @@ def main():
     rel = abs(ours["objective"] - j_ipopt) / max(abs(j_ipopt), 1e-300)
     print(f"objective gap (sqp - ipopt) / ipopt: {(ours['objective'] - j_ipopt) / j_ipopt:+.3e} "
           f"(target |gap| <= 1e-4: {'met' if rel <= 1e-4 else 'not met'})")
-    print(f"time per plan ipopt / sqp: {wall / t_o:.2f}x; per knot: {wall / t_o:.2f}x (same knots)")
+    print(f"SQP QPs answered by their predicted active set: {ours.get('active_set_qps', 0)} of {ours.get('qps', it_o)}")
+    print(f"time per plan ipopt / sqp: {wall / t_o:.2f}x; per knot: {wall / t_o:.2f}x (same knots; "
+          f"target >= 10x at equal objective: {'met' if wall / t_o >= 10 and rel <= 1e-4 else 'not met'})")
     if args.summary:
         with open(args.summary, "w") as fh:
             json.dump({

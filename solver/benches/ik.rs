@@ -82,6 +82,7 @@ fn main() {
         };
         let settings = Settings {
             structured: std::env::var("BENCH_QP").is_ok_and(|v| v == "structured"),
+            active_set: std::env::var("BENCH_QP").is_ok_and(|v| v == "active"),
             ..Settings::default()
         };
         let r = check(&task.scene, &model, &plan, &settings);

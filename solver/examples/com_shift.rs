@@ -4,10 +4,12 @@
 //! CasADi + IPOPT.
 //!
 //! `cargo run --release -p solver --example com_shift -- [OUT.json] [--tol T] [--intervals N]
-//! [--optimality R] [--first-feasible] [--structured] [--cost-scale K]`: `--optimality` sets
-//! the relative cost change that ends the minimisation ([`solver::sqp::Settings::optimality`]),
-//! `--first-feasible` stops at the first feasible iterate as the TO does, `--structured` solves
-//! the QPs with the structured interior point, `--cost-scale` multiplies the cost weights.
+//! [--optimality R] [--first-feasible] [--structured] [--interior-point] [--cost-scale K]`:
+//! `--optimality` sets the relative cost change that ends the minimisation
+//! ([`solver::sqp::Settings::optimality`]), `--first-feasible` stops at the first feasible
+//! iterate as the TO does, `--structured` solves the QPs with the structured interior point,
+//! `--interior-point` leaves out the predicted active set (an interior point answers every
+//! QP), `--cost-scale` multiplies the cost weights.
 
 use solver::com_shift::{Problem, Settings, document, solve};
 
@@ -30,6 +32,7 @@ fn main() {
             "--rho" => settings.sqp.rho = value(&mut args),
             "--first-feasible" => settings.sqp.optimality = None,
             "--structured" => settings.sqp.structured = true,
+            "--interior-point" => settings.sqp.active_set = false,
             "--cost-scale" => {
                 let k = value(&mut args);
                 settings.w_jerk *= k;
@@ -53,12 +56,14 @@ fn main() {
     let knots = p.knots();
     let objective = p.objective(x);
     println!(
-        "sqp: {:?} after {} iterations, objective {objective:.6e}, max violation {:.2e}, {:.3} s ({:.3} ms per knot-iteration)",
+        "sqp: {:?} after {} iterations, objective {objective:.6e}, max violation {:.2e}, {:.3} s ({:.3} ms per knot-iteration), {} of {} QPs by the predicted active set",
         res.status,
         res.info.iterations,
         res.info.max_violation,
         res.info.solve_time,
         1e3 * res.info.solve_time / (knots * res.info.iterations.max(1)) as f64,
+        res.info.active_set_qps,
+        res.info.qps,
     );
     let Some(path) = out else { return };
     let doc = document(&p, &res);

@@ -32,6 +32,8 @@ fn main() {
     }
     // QP=clarabel solves the TO's QPs with clarabel instead of the structured interior point.
     settings.sqp.structured = std::env::var("QP").map_or(true, |v| v != "clarabel");
+    // ACTIVE=1 solves each QP from its predicted active set first (`sqp::Settings::active_set`).
+    settings.sqp.active_set = std::env::var_os("ACTIVE").is_some();
     // KNOTS=n sets the knots per mode.
     if let Some(n) = std::env::var("KNOTS").ok().and_then(|v| v.parse().ok()) {
         settings.knots_per_mode = n;

@@ -72,6 +72,10 @@ impl Default for Settings {
                 // held the rows 0.018 off for five iterations until ρ rose (11 iterations
                 // against 7).
                 rho: sqp::Settings::default().rho,
+                // Every QP here is answered by its predicted active set (the soles' and the
+                // momentum rows met, no cone face binding) in one factorisation: 0.18 s for
+                // the 21-knot shift against 2.0 s through clarabel, the same 7 iterations.
+                active_set: true,
                 ..to.sqp
             },
         }
@@ -697,6 +701,8 @@ pub fn document(p: &Problem, res: &sqp::Outcome<Vec<f64>>) -> Value {
             "objective": objective,
             "max_violation": p.max_violation(x),
             "solve_time_s": res.info.solve_time,
+            "qps": res.info.qps,
+            "active_set_qps": res.info.active_set_qps,
             "tol": s.sqp.tol,
             "x": x,
         },
@@ -801,6 +807,20 @@ mod tests {
         assert!(
             impulse.abs() < 1e-6,
             "net vertical impulse {impulse:.2e} weights·intervals"
+        );
+        // Every QP was answered by its predicted active set, and clarabel's interior point
+        // finds the same optimum (1.2e-6 apart when this was written: the SQPs stop on a
+        // relative change of 1e-8, their QPs solved exactly and to 1e-9).
+        assert_eq!(out.info.active_set_qps, out.info.qps, "{:?}", out.info);
+        let mut interior = p.settings.clone();
+        interior.sqp.active_set = false;
+        let r = Problem::new(&model, interior).expect("soles");
+        let by_clarabel = solve(&r);
+        assert_eq!(by_clarabel.info.active_set_qps, 0);
+        let (a, b) = (p.objective(x), r.objective(&by_clarabel.state));
+        assert!(
+            (a - b).abs() <= 1e-5 * b,
+            "active set {a:.9e}, clarabel {b:.9e}"
         );
         let mut first = p.settings.clone();
         first.sqp.optimality = None;

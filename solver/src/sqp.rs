@@ -73,6 +73,11 @@ pub struct Settings {
     /// minimising the cost while feasible, until an accepted step changes it by less than the
     /// fraction `r` (for comparisons with optimisers that converge to a KKT point).
     pub optimality: Option<f64>,
+    /// Solve each QP from the active set its linearisation predicts (rows at their bounds,
+    /// constraints met) before the interior point ([`crate::qp::active`]). Off for the check
+    /// and the TO: their QPs' sets rarely verify (36 of 1,353 over the check's bench plans,
+    /// none of the first TO step's 25), and each miss costs four factorisations.
+    pub active_set: bool,
 }
 
 impl Default for Settings {
@@ -86,6 +91,7 @@ impl Default for Settings {
             qp_iter: 60,
             structured: false,
             optimality: None,
+            active_set: false,
         }
     }
 }
@@ -112,6 +118,10 @@ pub struct Info {
     pub max_violation: f64,
     /// Wall time, s.
     pub solve_time: f64,
+    /// QPs solved (steps and second-order corrections).
+    pub qps: usize,
+    /// Of those, the ones answered by their predicted active set ([`Settings::active_set`]).
+    pub active_set_qps: usize,
 }
 
 /// A solve's end: status, figures, the final state and its rows (for feedback).
@@ -203,10 +213,11 @@ fn build_qp<P: Nlp>(
     costs: &[Square],
     rho: f64,
     damping: f64,
-    structured: bool,
+    settings: &Settings,
 ) -> Qp {
     let n = p.n();
     let mut qp = Qp::new(n);
+    let structured = settings.structured;
     if structured {
         for i in 0..n {
             qp.set_stage(i, p.stage(i));
@@ -239,21 +250,22 @@ fn build_qp<P: Nlp>(
         }
         let mut a = r.jac.clone();
         if r.eq {
-            // |v + a·d| ≤ t.
+            // |v + a·d| ≤ t; a row the step can meet binds on both sides (t = 0).
             a.push((t, -1.0));
-            qp.add_le(a, -r.value);
+            qp.add_le_binding(a, -r.value);
             let mut b: Vec<(usize, f64)> = r.jac.iter().map(|&(i, x)| (i, -x)).collect();
             b.push((t, -1.0));
-            qp.add_le(b, r.value);
+            qp.add_le_binding(b, r.value);
         } else {
             // v + a·d + t ≥ 0, t ≥ 0.
             let mut b: Vec<(usize, f64)> = a.iter().map(|&(i, x)| (i, -x)).collect();
             b.push((t, -1.0));
             qp.add_le(b, r.value);
-            qp.add_le(vec![(t, -1.0)], 0.0);
+            qp.add_le_binding(vec![(t, -1.0)], 0.0);
         }
     }
     p.bounds(state, &mut qp);
+    qp.set_active_set(settings.active_set);
     qp
 }
 
@@ -266,6 +278,7 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
     let mut cost_scale = 1.0;
     let mut rescaled = false;
     let mut iterations = 0;
+    let (mut qps, mut active_set_qps) = (0, 0);
     let mut rejected = 0;
     // The violation `WINDOW` iterations ago (reset with ρ): accepted steps that only creep
     // (damping climbing to keep them acceptable) are a stall too.
@@ -297,19 +310,13 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
         let merit = merit_of(&rows, &costs);
         let model_costs: &[Square] = if restoring { &[] } else { &costs };
         let tq = Instant::now();
-        let mut qp = build_qp(
-            p,
-            &state,
-            &rows,
-            model_costs,
-            rho,
-            damping,
-            settings.structured,
-        );
+        let mut qp = build_qp(p, &state, &rows, model_costs, rho, damping, settings);
         if settings.optimality.is_some() {
             qp.set_tolerances(crate::qp::TIGHT);
         }
-        let (qs, sol) = qp.solve(settings.qp_iter);
+        let (qs, sol, by_set) = qp.solve_reporting(settings.qp_iter);
+        qps += 1;
+        active_set_qps += usize::from(by_set);
         if trace {
             eprintln!(
                 "{} iter {iterations}: rows {} vars {} qp {:.1} ms rho {rho} damping {damping:.1e} violation sum {:.4} max {:.4}{}",
@@ -385,9 +392,11 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
                             ..r.clone()
                         })
                         .collect();
-                    let mut qp = build_qp(p, &trial, &soc, &[], rho, damping, settings.structured);
+                    let mut qp = build_qp(p, &trial, &soc, &[], rho, damping, settings);
                     qp.set_tolerances(crate::qp::TIGHT);
-                    let (cs, c) = qp.solve(settings.qp_iter);
+                    let (cs, c, by_set) = qp.solve_reporting(settings.qp_iter);
+                    qps += 1;
+                    active_set_qps += usize::from(by_set);
                     if cs == QpStatus::Solved {
                         let corrected = p.step(&trial, &c[..p.n()], 1.0);
                         let (cr, cc) = p.linearize(&corrected);
@@ -464,6 +473,8 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
         iterations,
         max_violation: max_violation(&rows),
         solve_time: t0.elapsed().as_secs_f64(),
+        qps,
+        active_set_qps,
     };
     Outcome {
         status,

@@ -1,7 +1,10 @@
 //! A sparse convex QP assembled from triplets: minimise ½ xᵀPx + cᵀx subject to equality rows
 //! `a·x = b` and inequality rows `a·x ≤ b`. A QP whose variables carry time stages is solved by
-//! the structure-exploiting interior point of [`ipm`]; any other by clarabel.
+//! the structure-exploiting interior point of [`ipm`]; any other by clarabel. A QP that asks
+//! for it ([`Qp::set_active_set`]) is first solved from its predicted active set ([`active`]),
+//! the interior point answering only when that set does not verify.
 
+pub mod active;
 pub mod frontal;
 pub mod ipm;
 
@@ -33,6 +36,10 @@ pub struct Qp {
     stage: Vec<Option<usize>>,
     /// Stopping tolerances; `None`: [`TOLERANCES`].
     tolerances: Option<ipm::Tolerances>,
+    /// Per inequality row: predicted to bind at the solution.
+    le_active: Vec<bool>,
+    /// Try the predicted active set before the interior point.
+    active_set: bool,
 }
 
 impl Qp {
@@ -107,13 +114,64 @@ impl Qp {
         self.eq.push((a, b));
     }
 
-    /// Adds the inequality row `a·x ≤ b`.
+    /// Adds the inequality row `a·x ≤ b`, predicted to bind if `b` is (nearly) zero or less.
     pub fn add_le(&mut self, a: Vec<(usize, f64)>, b: f64) {
+        self.le_active.push(b <= ACTIVE_MARGIN);
         self.le.push((a, b));
+    }
+
+    /// Adds the inequality row `a·x ≤ b`, predicted to bind at the solution whatever `b` (an
+    /// L1 slack's rows, which a met constraint makes bind).
+    pub fn add_le_binding(&mut self, a: Vec<(usize, f64)>, b: f64) {
+        self.le_active.push(true);
+        self.le.push((a, b));
+    }
+
+    /// Solves by the predicted active set first ([`active`]), the interior point only when
+    /// that set does not verify within [`ACTIVE_ROUNDS`] factorisations.
+    pub fn set_active_set(&mut self, on: bool) {
+        self.active_set = on;
     }
 
     /// Solves; returns the status and the primal solution.
     pub fn solve(&self, max_iter: u32) -> (QpStatus, Vec<f64>) {
+        let (status, x, _) = self.solve_reporting(max_iter);
+        (status, x)
+    }
+
+    /// [`Qp::solve`], also saying whether the predicted active set gave the answer.
+    pub fn solve_reporting(&self, max_iter: u32) -> (QpStatus, Vec<f64>, bool) {
+        if self.active_set {
+            let (x, attempt) = active::solve(
+                self.n,
+                &self.p,
+                &self.c,
+                &self.eq,
+                &self.le,
+                &self.le_active,
+                ACTIVE_ROUNDS,
+            );
+            if std::env::var_os("MOTIONDISCO_QP_TRACE").is_some() {
+                eprintln!(
+                    "qp active set: n {} eq {} le {} binding {} factorisations {} {}",
+                    self.n,
+                    self.eq.len(),
+                    self.le.len(),
+                    attempt.active,
+                    attempt.factorisations,
+                    if x.is_some() { "verified" } else { "missed" }
+                );
+            }
+            if let Some(x) = x {
+                return (QpStatus::Solved, x, true);
+            }
+        }
+        let (status, x) = self.solve_interior(max_iter);
+        (status, x, false)
+    }
+
+    /// The interior point: structured for a staged QP, clarabel for any other.
+    fn solve_interior(&self, max_iter: u32) -> (QpStatus, Vec<f64>) {
         let stages = self.stage.iter().flatten().max().map_or(0, |s| s + 1);
         if stages >= STRUCTURED_MIN_STAGES {
             let out = self.solve_structured(max_iter);
@@ -203,6 +261,13 @@ impl Qp {
         (status, solver.solution.x.clone())
     }
 }
+
+/// Inequality rows with at most this margin at the linearisation point are predicted to bind.
+pub const ACTIVE_MARGIN: f64 = 1e-7;
+
+/// Factorisations the predicted active set gets before the interior point takes over: each
+/// costs about one interior-point iteration.
+pub const ACTIVE_ROUNDS: usize = 4;
 
 /// Below this many stages clarabel's sparse LDLᵀ, which sees the sparsity inside each
 /// knot's block, is the faster (TO, 13 knots: 0.2 s per QP against 0.4 s); above it the
@@ -376,6 +441,84 @@ mod tests {
                 "seed {seed}: {worst_eq} {worst_le}"
             );
         }
+    }
+
+    fn dot(a: &[(usize, f64)], x: &[f64]) -> f64 {
+        a.iter().map(|&(i, v)| v * x[i]).sum()
+    }
+
+    #[test]
+    fn a_predicted_active_set_is_kept_only_when_it_is_the_optimum() {
+        let mut verified = 0;
+        for (seed, knots, nv) in [(1, 3, 4), (2, 12, 6), (3, 30, 5)] {
+            let mut qp = chain_qp(seed, knots, nv);
+            // The verified answer is exact; clarabel's is within its tolerances.
+            qp.set_tolerances(TIGHT);
+            let (status, xb) = qp.solve_clarabel(60);
+            assert_eq!(status, QpStatus::Solved);
+            let fb = qp.objective(&xb);
+            // Clarabel's binding rows, no row, every row.
+            let binding: Vec<bool> = qp.le.iter().map(|(a, b)| b - dot(a, &xb) < 1e-6).collect();
+            let m = qp.le.len();
+            for (name, guess) in [
+                ("clarabel's", binding),
+                ("none", vec![false; m]),
+                ("all", vec![true; m]),
+            ] {
+                let (x, attempt) = active::solve(qp.n, &qp.p, &qp.c, &qp.eq, &qp.le, &guess, 12);
+                let Some(x) = x else {
+                    assert_ne!(name, "clarabel's", "seed {seed}: {attempt:?}");
+                    continue;
+                };
+                verified += 1;
+                let f = qp.objective(&x);
+                assert!(
+                    (f - fb).abs() <= 1e-6 * (1.0 + fb.abs()),
+                    "seed {seed}, {name}: objective {f} against clarabel's {fb}"
+                );
+                for (a, b) in &qp.eq {
+                    assert!((dot(a, &x) - b).abs() < 1e-8, "seed {seed}, {name}");
+                }
+                for (a, b) in &qp.le {
+                    assert!(dot(a, &x) - b < 1e-8, "seed {seed}, {name}");
+                }
+            }
+        }
+        assert!(verified >= 3, "only {verified} sets verified");
+    }
+
+    #[test]
+    fn contradicting_l1_rows_leave_the_cheaper_one_violated() {
+        // min ½ x² + 10 t₁ + t₂ with |x − 1| ≤ t₁ and |x + 1| ≤ t₂. The optimum meets the
+        // dearer row: x = 1, t₂ = 2, objective 2.5. Predicted: both rows met, which
+        // contradict each other.
+        let mut qp = Qp::new(3);
+        qp.add_p(0, 0, 1.0);
+        qp.add_c(1, 10.0);
+        qp.add_c(2, 1.0);
+        qp.add_le_binding(vec![(0, 1.0), (1, -1.0)], 1.0);
+        qp.add_le_binding(vec![(0, -1.0), (1, -1.0)], -1.0);
+        qp.add_le_binding(vec![(0, 1.0), (2, -1.0)], -1.0);
+        qp.add_le_binding(vec![(0, -1.0), (2, -1.0)], 1.0);
+        let (x, attempt) = active::solve(qp.n, &qp.p, &qp.c, &qp.eq, &qp.le, &qp.le_active, 6);
+        let x = x.unwrap_or_else(|| panic!("no set verified: {attempt:?}"));
+        assert!(attempt.factorisations > 1, "{attempt:?}");
+        assert!(
+            (x[0] - 1.0).abs() < 1e-9 && x[1].abs() < 1e-9 && (x[2] - 2.0).abs() < 1e-9,
+            "{x:?}"
+        );
+        qp.set_active_set(true);
+        let (status, y, by_set) = qp.solve_reporting(50);
+        assert!(status == QpStatus::Solved && by_set, "{y:?}");
+        let (_, z) = qp.solve_clarabel(50);
+        assert!((qp.objective(&z) - 2.5).abs() < 1e-4, "{z:?}");
+        // Hard rows that contradict each other have no answer to verify.
+        let mut hard = Qp::new(1);
+        hard.add_p(0, 0, 1.0);
+        hard.add_eq(vec![(0, 1.0)], 1.0);
+        hard.add_eq(vec![(0, 1.0)], 2.0);
+        let (x, _) = active::solve(1, &hard.p, &hard.c, &hard.eq, &hard.le, &[], 4);
+        assert_eq!(x, None);
     }
 
     #[test]
