@@ -28,17 +28,19 @@ fn plan(t: &Task, file: &str, modes: usize) -> ContactPlan {
 }
 
 fn optimize(t: &Task, plan: &ContactPlan, model: &robots::Model) -> Report {
+    optimize_with(t, plan, model, &Settings::default())
+}
+
+fn optimize_with(
+    t: &Task,
+    plan: &ContactPlan,
+    model: &robots::Model,
+    settings: &Settings,
+) -> Report {
     let ik = solver::ik::check(&t.scene, model, plan, &solver::ik::Settings::default());
     assert!(ik.feasible, "{}", ik.feedback);
-    let r = solver::to::optimize(
-        &t.scene,
-        model,
-        plan,
-        &t.goal().targets,
-        &ik,
-        &Settings::default(),
-    )
-    .expect("the TO starts");
+    let r = solver::to::optimize(&t.scene, model, plan, &t.goal().targets, &ik, settings)
+        .expect("the TO starts");
     eprintln!(
         "{}: converged {} cost {:.4} (residual {:.4}, jerk {:.4}) iterations {} knots {} variables {} in {:.2} s",
         t.id,
@@ -533,43 +535,53 @@ fn lifting_the_box_converges_and_its_physics_holds() {
     );
 }
 
-/// The whole plan `file` of task `id`, optimised and re-evaluated frame by frame; then `object`
-/// ends resting on the top of `support`, inside it (the goal's discrete part). Its distance
-/// from the goal's point (a terminal cost, not a constraint) is printed.
-fn whole_plan(id: &str, file: &str, modes: usize, object: &str, support: &str) {
+/// The whole plan `file` of task `id`, optimised and re-evaluated frame by frame; then each
+/// `(object, support)` pair has the object resting on the top of the support where the
+/// support ends, inside it (the goal's discrete part). Each object's distance from the goal's
+/// point, if it has one (a terminal cost, not a constraint), is printed.
+fn whole_plan(id: &str, file: &str, modes: usize, rests: &[(&str, &str)], settings: &Settings) {
     let t = task(id);
     let model = robots::g1::model();
     let p = plan(&t, file, usize::MAX);
     assert_eq!(p.modes.len(), modes);
-    let r = optimize(&t, &p, &model);
+    let r = optimize_with(&t, &p, &model, settings);
     reevaluate(&t, &p, &model, &r);
-    let o = t.scene.object_index(object).expect("object");
-    let s = movables(&t).iter().position(|&m| m == o).expect("slot");
-    let support = &t.scene.objects[t.scene.object_index(support).expect("support")];
-    let top = support.top_z();
-    let end = r.trajectory.frames.last().expect("frames").object_pos[s];
-    let half = t.scene.objects[o].xyz[2] - t.scene.objects[o].bottom_z();
-    assert!(
-        (end[2] - half - top).abs() < 0.01,
-        "{object} ends at z {} on a top at {top}",
-        end[2]
-    );
-    assert!(
-        support.top_contains_xy(end[0], end[1], 0.0),
-        "{object} ends at {end:?}, off the top of {}",
-        support.name
-    );
-    let xyz = t
-        .goal()
-        .targets
-        .iter()
-        .find_map(|g| match g {
+    let last = r.trajectory.frames.last().expect("frames");
+    let slot = |name: &str| {
+        let o = t.scene.object_index(name).expect("object");
+        (o, movables(&t).iter().position(|&m| m == o))
+    };
+    for &(object, support) in rests {
+        let (o, s) = slot(object);
+        let end = last.object_pos[s.expect("a movable object")];
+        // A movable support (a box on a box) is where it ends, not where the scene puts it.
+        let (si, ss) = slot(support);
+        let mut support = t.scene.objects[si].clone();
+        if let Some(ss) = ss {
+            support.xyz = last.object_pos[ss];
+        }
+        let top = support.top_z();
+        let half = t.scene.objects[o].xyz[2] - t.scene.objects[o].bottom_z();
+        assert!(
+            (end[2] - half - top).abs() < 0.01,
+            "{object} ends at z {} on a top at {top}",
+            end[2]
+        );
+        assert!(
+            support.top_contains_xy(end[0], end[1], 0.0),
+            "{object} ends at {end:?}, off the top of {} at {:?}",
+            support.name,
+            support.xyz
+        );
+        let xyz = t.goal().targets.iter().find_map(|g| match g {
             scenes::scene::Target::ObjectXyz { object, xyz } if *object == o => Some(*xyz),
             _ => None,
-        })
-        .expect("the goal has a point for the object");
-    let off = (v3(end) - v3(xyz)).norm();
-    eprintln!("{object} ends {off:.3} m from the goal's point");
+        });
+        if let Some(xyz) = xyz {
+            let off = (v3(end) - v3(xyz)).norm();
+            eprintln!("{object} ends {off:.3} m from the goal's point");
+        }
+    }
 }
 
 /// A whole reference plan: two steps, the grasp, the lift, ten steps carrying the box across
@@ -580,8 +592,8 @@ fn the_long_carry_converges_and_its_physics_holds() {
         "long_distance_pick_place/default/box_on_far_table",
         "long_distance_pick_place.py",
         29,
-        "box",
-        "table",
+        &[("box", "table")],
+        &Settings::default(),
     );
 }
 
@@ -594,8 +606,8 @@ fn the_step_up_carrying_the_box_converges_and_its_physics_holds() {
         "parkour_pick_place_1/default/box_on_platform",
         "parkour_pick_place_1.py",
         15,
-        "box",
-        "platform",
+        &[("box", "platform")],
+        &Settings::default(),
     );
 }
 
@@ -607,8 +619,27 @@ fn the_box_from_under_the_table_converges_and_its_physics_holds() {
         "under_table_pick_place/default/box_from_under_table",
         "under_table_pick_place.py",
         19,
-        "box",
-        "table_top",
+        &[("box", "table_top")],
+        &Settings::default(),
+    );
+}
+
+/// A whole reference plan: three steps to box_b, the grasp, the lift, three steps, the place
+/// on box_a, the release; the same for box_c onto box_b (33 modes, 133 knots). From the plain
+/// check's knots it ends infeasible (the right palm 8.7 cm from box_b at its grasp), from the
+/// check with the CoM 2 cm inside the support it converges: 34 iterations, 1,001 s release
+/// beside another run.
+#[test]
+fn the_tower_of_three_boxes_converges_from_a_balanced_start_and_its_physics_holds() {
+    whole_plan(
+        "box_stacking/default/stack_three",
+        "box_stacking.py",
+        33,
+        &[("box_b", "box_a"), ("box_c", "box_b")],
+        &Settings {
+            balanced_start: Some(0.02),
+            ..Settings::default()
+        },
     );
 }
 
