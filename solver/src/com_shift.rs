@@ -316,7 +316,6 @@ impl<'a> Problem<'a> {
             let j = if jac { j } else { Vec::new() };
             rows.push(knot_row(k, value, j, eq, what))
         };
-        let label = |k: usize, what: What| (k, what);
         let knots: Vec<_> = (0..self.knots())
             .map(|k| {
                 let (q, v) = (self.q_var(k), self.v_var(k));
@@ -332,9 +331,9 @@ impl<'a> Problem<'a> {
                 x[q] - self.start[i],
                 vec![(q, 1.0)],
                 true,
-                label(0, What::Start),
+                (0, What::Start),
             );
-            push(&mut rows, x[v], vec![(v, 1.0)], true, label(0, What::Start));
+            push(&mut rows, x[v], vec![(v, 1.0)], true, (0, What::Start));
         }
         for k in 0..n_int {
             let (q0, v0, a0, q1, v1) = (
@@ -357,17 +356,11 @@ impl<'a> Problem<'a> {
                     value,
                     j,
                     true,
-                    label(k, What::Dynamics("integration")),
+                    (k, What::Dynamics("integration")),
                 );
                 let value = x[v1 + i] - x[v0 + i] - dt * x[a0 + i];
                 let j = vec![(v1 + i, 1.0), (v0 + i, -1.0), (a0 + i, -dt)];
-                push(
-                    &mut rows,
-                    value,
-                    j,
-                    true,
-                    label(k, What::Dynamics("velocity")),
-                );
+                push(&mut rows, value, j, true, (k, What::Dynamics("velocity")));
             }
             // Momentum over mass: h₁ − h₀ = dt·g·[Σf − e_z; Σ (p − c) × f].
             let (vk, dk, mk) = &knots[k];
@@ -426,13 +419,7 @@ impl<'a> Problem<'a> {
                         }
                     }
                 }
-                push(
-                    &mut rows,
-                    value,
-                    j,
-                    true,
-                    label(k, What::Dynamics("momentum")),
-                );
+                push(&mut rows, value, j, true, (k, What::Dynamics("momentum")));
             }
             // Friction pyramids and unilateral normals: μ f_z ± f_x ≥ 0, μ f_z ± f_y ≥ 0, f_z ≥ 0.
             for p in 0..CORNERS {
@@ -446,7 +433,7 @@ impl<'a> Problem<'a> {
                         s.mu * fz + sign * ft,
                         j,
                         false,
-                        label(k, What::Friction),
+                        (k, What::Friction),
                     );
                 }
                 push(
@@ -454,7 +441,7 @@ impl<'a> Problem<'a> {
                     fz,
                     vec![(o + 2, 1.0)],
                     false,
-                    label(k, What::Friction),
+                    (k, What::Friction),
                 );
             }
         }
@@ -475,7 +462,7 @@ impl<'a> Problem<'a> {
                     vals[r] - self.start_values[r],
                     j,
                     true,
-                    label(k, What::Reach),
+                    (k, What::Reach),
                 );
             }
         }
@@ -488,7 +475,7 @@ impl<'a> Problem<'a> {
                 x[v],
                 vec![(v, 1.0)],
                 true,
-                label(last, What::Dynamics("at rest")),
+                (last, What::Dynamics("at rest")),
             );
         }
         let target = self.target();
@@ -505,7 +492,7 @@ impl<'a> Problem<'a> {
                 vals[24 + r] - t,
                 j,
                 true,
-                label(last, What::Dynamics("com target")),
+                (last, What::Dynamics("com target")),
             );
         }
         // Costs: jerk, posture, forces.

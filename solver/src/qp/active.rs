@@ -11,7 +11,7 @@
 
 use clarabel::qdldl::{QDLDLFactorisation, QDLDLSettingsBuilder};
 
-use super::{Linear, csc};
+use super::{Linear, csc, separable};
 
 /// Static regularisation of the equality-constrained KKT system; iterative refinement
 /// against the unregularised system removes its effect on the answer.
@@ -68,8 +68,7 @@ pub fn solve(
         let Some(reduced) = reduce(n, c, eq, le, &set, &slack) else {
             return (None, attempt);
         };
-        let rows: Vec<&Linear> = reduced.rows.iter().collect();
-        let Some((mut x, mu)) = equality_qp(n, p, &reduced.c, &rows, &slack.is) else {
+        let Some((mut x, mu)) = equality_qp(n, p, &reduced.c, &reduced.rows, &slack.is) else {
             return (None, attempt);
         };
         // The eliminated slacks from their defining rows, and every binding row's
@@ -131,35 +130,13 @@ struct Slacks {
 }
 
 fn slacks(n: usize, p: &[(usize, usize, f64)], eq: &[Linear], le: &[Linear]) -> Slacks {
-    let mut is = vec![true; n];
-    for &(i, j, _) in p {
-        is[i] = false;
-        is[j] = false;
+    let mut rows = separable(n, p, eq, le, false);
+    // A zero coefficient cannot define its slack; a variable left in no row is an ordinary
+    // one (its cost alone decides it).
+    for r in &mut rows {
+        r.retain(|&(_, v)| v != 0.0);
     }
-    for (a, _) in eq {
-        for &(i, _) in a {
-            is[i] = false;
-        }
-    }
-    for (a, _) in le {
-        if a.iter().filter(|&&(i, _)| is[i]).count() > 1 {
-            for &(i, _) in a {
-                is[i] = false;
-            }
-        }
-    }
-    let mut rows: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
-    for (r, (a, _)) in le.iter().enumerate() {
-        for &(i, v) in a {
-            if is[i] && v != 0.0 {
-                rows[i].push((r, v));
-            }
-        }
-    }
-    // A variable in no row is an ordinary one (its cost alone decides it).
-    for i in 0..n {
-        is[i] &= !rows[i].is_empty();
-    }
+    let is = rows.iter().map(|r| !r.is_empty()).collect();
     Slacks { is, rows }
 }
 
@@ -245,7 +222,7 @@ fn equality_qp(
     n: usize,
     p: &[(usize, usize, f64)],
     c: &[f64],
-    rows: &[&Linear],
+    rows: &[Linear],
     removed: &[bool],
 ) -> Option<(Vec<f64>, Vec<f64>)> {
     let m = rows.len();

@@ -166,41 +166,9 @@ impl Kkt {
     fn new(pr: &Problem) -> Kkt {
         let n = pr.n;
         let me = pr.eq.len();
-        // Separable candidates.
-        let mut candidate = vec![true; n];
-        for &(i, j, _) in pr.p {
-            if i != j {
-                candidate[i] = false;
-                candidate[j] = false;
-            }
-        }
-        for (a, _) in pr.eq {
-            for &(i, _) in a {
-                candidate[i] = false;
-            }
-        }
-        for (a, _) in pr.le {
-            let mut seen = a.iter().filter(|&&(i, _)| candidate[i]).map(|&(i, _)| i);
-            if seen.next().is_some() && seen.next().is_some() {
-                for &(i, _) in a {
-                    candidate[i] = false;
-                }
-            }
-        }
-        // A variable in no inequality row is not worth the bookkeeping.
-        let mut rows_of: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
-        for (r, (a, _)) in pr.le.iter().enumerate() {
-            for &(i, v) in a {
-                if candidate[i] {
-                    rows_of[i].push((r, v));
-                }
-            }
-        }
-        for i in 0..n {
-            if rows_of[i].is_empty() {
-                candidate[i] = false;
-            }
-        }
+        // Separable variables; one in no inequality row is not worth the bookkeeping.
+        let rows_of = super::separable(n, pr.p, pr.eq, pr.le, true);
+        let candidate: Vec<bool> = rows_of.iter().map(|r| !r.is_empty()).collect();
         let mut unknown: Vec<Option<usize>> = vec![None; n + me];
         let mut next = 0;
         for i in 0..n {

@@ -291,6 +291,47 @@ pub const TIGHT: ipm::Tolerances = ipm::Tolerances {
     gap_rel: 1e-9,
 };
 
+/// The separable variables of a QP (the SQP's L1 slacks): no cross term in P (nor a diagonal
+/// one unless `diagonal` allows it), in no equality row, alone among such variables in each of
+/// their inequality rows, and in at least one. Per variable, its inequality rows with its
+/// coefficient in each; empty for every other variable.
+pub(crate) fn separable(
+    n: usize,
+    p: &[(usize, usize, f64)],
+    eq: &[Linear],
+    le: &[Linear],
+    diagonal: bool,
+) -> Vec<Vec<(usize, f64)>> {
+    let mut candidate = vec![true; n];
+    for &(i, j, _) in p {
+        if i != j || !diagonal {
+            candidate[i] = false;
+            candidate[j] = false;
+        }
+    }
+    for (a, _) in eq {
+        for &(i, _) in a {
+            candidate[i] = false;
+        }
+    }
+    for (a, _) in le {
+        if a.iter().filter(|&&(i, _)| candidate[i]).count() > 1 {
+            for &(i, _) in a {
+                candidate[i] = false;
+            }
+        }
+    }
+    let mut rows_of: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+    for (r, (a, _)) in le.iter().enumerate() {
+        for &(i, v) in a {
+            if candidate[i] {
+                rows_of[i].push((r, v));
+            }
+        }
+    }
+    rows_of
+}
+
 /// A CSC matrix from (row, col, value) triplets, duplicates summed.
 fn csc(m: usize, n: usize, trip: impl Iterator<Item = (usize, usize, f64)>) -> CscMatrix<f64> {
     let mut t: Vec<(usize, usize, f64)> = trip.collect();
