@@ -271,6 +271,8 @@ pub fn to_json(report: &solver::to::Report) -> serde_json::Value {
         "residual": report.residual,
         "jerk": report.jerk,
         "iterations": report.iterations,
+        "start": report.start.name(),
+        "attempts": report.attempts,
         "max_violation": report.max_violation,
         "contact_drift": report.contact_drift,
         "worst": report.worst,

@@ -44,34 +44,37 @@ fn main() {
     }
     // STICKING=0 leaves out the sticking rows (for comparison).
     settings.sticking = std::env::var("STICKING").map_or(true, |v| v != "0");
+    // START=check starts from the check's knots alone, BALANCE=m from the balanced check
+    // with margin m alone; by default the balanced start, then the check's on failure.
+    if std::env::var("START").is_ok_and(|v| v == "check") {
+        settings.start = solver::to::Start::Check;
+    }
+    if let Some(m) = std::env::var("BALANCE").ok().and_then(|v| v.parse().ok()) {
+        settings.start = solver::to::Start::Balanced(m);
+    }
     let ik_settings = solver::ik::Settings::default();
     let model = robots::g1::model();
     let ik = solver::ik::check(&task.scene, &model, &plan, &ik_settings);
     eprintln!("ik: feasible {} in {:.2} s", ik.feasible, ik.solve_time);
-    // BALANCE=m warm-starts the TO from the check with the CoM m inside the support (what
-    // `to::Settings::balanced_start` does), when that is feasible.
-    let ik = match std::env::var("BALANCE").ok().and_then(|v| v.parse().ok()) {
-        Some(m) => match solver::ik::balanced(&task.scene, &model, &plan, &ik_settings, m) {
-            Some(b) => {
-                eprintln!("balanced start: feasible in {:.2} s", b.solve_time);
-                b
-            }
-            None => {
-                eprintln!("balanced start: infeasible, the check's report is the start");
-                ik
-            }
-        },
-        None => ik,
+    // WORST=1 solves once, from the balanced check when the start names one and it is
+    // feasible.
+    let first = match settings.start {
+        solver::to::Start::Check => None,
+        solver::to::Start::Balanced(m) | solver::to::Start::BalancedThenCheck(m) => {
+            solver::ik::balanced(&task.scene, &model, &plan, &ik_settings, m)
+        }
     };
+    let worst_ik = first.as_ref().unwrap_or(&ik);
     let targets = &task.goal().targets;
-    if let Ok((p, _)) = solver::to::setup(&task.scene, &model, &plan, targets, &ik, &settings) {
+    if let Ok((p, _)) = solver::to::setup(&task.scene, &model, &plan, targets, worst_ik, &settings)
+    {
         let counts: Vec<usize> = p.forces.iter().map(|f| f.len()).collect();
         eprintln!(
             "force points per knot: {counts:?}; variables {}",
             solver::sqp::Nlp::n(&p)
         );
         if let (Ok((p, st)), true) = (
-            solver::to::setup(&task.scene, &model, &plan, targets, &ik, &settings),
+            solver::to::setup(&task.scene, &model, &plan, targets, worst_ik, &settings),
             std::env::var_os("WORST").is_some(),
         ) {
             let (mut rows, _) = solver::sqp::Nlp::values(&p, &st).unwrap_or_default();
@@ -89,7 +92,8 @@ fn main() {
     // WORST=1 solves the problem directly instead of through `optimize`, and prints the rows
     // still violated at the end (no report: no drift, no `converged`, no trajectory).
     if std::env::var_os("WORST").is_some()
-        && let Ok((p, st)) = solver::to::setup(&task.scene, &model, &plan, targets, &ik, &settings)
+        && let Ok((p, st)) =
+            solver::to::setup(&task.scene, &model, &plan, targets, worst_ik, &settings)
     {
         let out = solver::sqp::solve(&p, st, &settings.sqp);
         let (mut rows, _) = solver::sqp::Nlp::values(&p, &out.state).unwrap_or_default();
@@ -106,8 +110,10 @@ fn main() {
     }
     match solver::to::optimize(&task.scene, &model, &plan, targets, &ik, &settings) {
         Ok(r) => eprintln!(
-            "to: converged {} status {:?} cost {:.4} residual {:.4} jerk {:.4} iterations {} max violation {:.2e} contact drift {:.4} m knots {} vars {} in {:.2} s, {} frames\n  durations {:.2?}\n  {}",
+            "to: converged {} from the {} start ({} attempts) status {:?} cost {:.4} residual {:.4} jerk {:.4} iterations {} max violation {:.2e} contact drift {:.4} m knots {} vars {} in {:.2} s, {} frames\n  durations {:.2?}\n  {}",
             r.converged,
+            r.start.name(),
+            r.attempts,
             r.status,
             r.cost,
             r.residual,

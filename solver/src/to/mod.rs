@@ -47,10 +47,43 @@ pub struct Settings {
     pub max_drift: f64,
     /// Sticking rows: a contact pinned at both knots of an interval is pinned at its midpoint.
     pub sticking: bool,
-    /// Warm-start from a kinematic check with the quasi-static balance rows at this margin
-    /// (m), when that check is feasible, instead of from the report given; `None` uses the
-    /// report. Off by default until the benchmark plans and searches are measured with it.
-    pub balanced_start: Option<f64>,
+    /// Which knots the SQP starts from ([`Start`]).
+    pub start: Start,
+}
+
+/// Which knots the TO's SQP starts from. Neither warm start converges every reference plan:
+/// the check's leaves box_stacking's right palm 8.7 cm from box_b at its grasp, the balanced
+/// one the under-table plan's right sole 4.7 mm off at mode 16; each converges where the
+/// other fails.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Start {
+    /// The check's report as given.
+    Check,
+    /// The check rerun with the quasi-static balance rows, the CoM this far (m) inside the
+    /// support of every knot ([`ik::balanced`]); the report given when that is infeasible.
+    Balanced(f64),
+    /// [`Start::Balanced`], and when that does not converge, the check's report: a plan
+    /// that fails costs two solves.
+    BalancedThenCheck(f64),
+}
+
+/// The start a [`Report`] comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StartUsed {
+    /// The check's report.
+    Check,
+    /// The balanced check's.
+    Balanced,
+}
+
+impl StartUsed {
+    /// The name in `check --json`.
+    pub fn name(self) -> &'static str {
+        match self {
+            StartUsed::Check => "check",
+            StartUsed::Balanced => "balanced",
+        }
+    }
 }
 
 impl Default for Settings {
@@ -84,7 +117,8 @@ impl Default for Settings {
             fps: FPS,
             max_drift: 0.01,
             sticking: true,
-            balanced_start: None,
+            // The CoM 2 cm inside the support: the margin box_stacking converges from.
+            start: Start::BalancedThenCheck(0.02),
         }
     }
 }
@@ -102,7 +136,7 @@ pub struct Report {
     pub residual: f64,
     /// `w_j Σ ‖jerk‖² dt`.
     pub jerk: f64,
-    /// SQP iterations (QP solves).
+    /// SQP iterations (QP solves) of the solve reported.
     pub iterations: usize,
     /// Largest violation at the end.
     pub max_violation: f64,
@@ -119,8 +153,12 @@ pub struct Report {
     pub knots: usize,
     /// Decision variables.
     pub variables: usize,
-    /// Wall time, s.
+    /// Wall time, s, of every attempt and the balanced check.
     pub solve_time: f64,
+    /// The start this report's solve came from.
+    pub start: StartUsed,
+    /// SQP solves run ([`Start::BalancedThenCheck`] runs a second when the first fails).
+    pub attempts: usize,
     /// Feedback sentence for the search.
     pub feedback: String,
     /// The motion at [`FPS`].
@@ -357,7 +395,8 @@ pub fn describe_row(p: &Problem, st: &problem::State, r: &Row) -> String {
     )
 }
 
-/// Optimises `plan` (kinematically feasible per `ik`) toward `targets`.
+/// Optimises `plan` (kinematically feasible per `ik`) toward `targets`, from the start
+/// [`Settings::start`] names.
 pub fn optimize(
     scene: &Scene,
     model: &Model,
@@ -367,10 +406,39 @@ pub fn optimize(
     settings: &Settings,
 ) -> Result<Report, ToError> {
     let t0 = Instant::now();
-    let balanced = settings
-        .balanced_start
-        .and_then(|m| ik::balanced(scene, model, plan, &ik::Settings::default(), m));
-    let ik = balanced.as_ref().unwrap_or(ik);
+    let (margin, fallback) = match settings.start {
+        Start::Check => (None, false),
+        Start::Balanced(m) => (Some(m), false),
+        Start::BalancedThenCheck(m) => (Some(m), true),
+    };
+    let balanced =
+        margin.and_then(|m| ik::balanced(scene, model, plan, &ik::Settings::default(), m));
+    let (first, used) = match &balanced {
+        Some(b) => (b, StartUsed::Balanced),
+        None => (ik, StartUsed::Check),
+    };
+    let mut report = solve_from(scene, model, plan, targets, first, settings, used)?;
+    if fallback && balanced.is_some() && !report.converged {
+        // The check's own knots: where the balanced start fails, they may not. When neither
+        // converges the report is theirs, whose feedback follows the check's knots.
+        report = solve_from(scene, model, plan, targets, ik, settings, StartUsed::Check)?;
+        report.attempts = 2;
+    }
+    report.solve_time = t0.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+/// One SQP solve of `plan` from the knots of `ik`.
+fn solve_from(
+    scene: &Scene,
+    model: &Model,
+    plan: &ContactPlan,
+    targets: &[Target],
+    ik: &ik::Report,
+    settings: &Settings,
+    start: StartUsed,
+) -> Result<Report, ToError> {
+    let t0 = Instant::now();
     let (p, st) = setup(scene, model, plan, targets, ik, settings)?;
     let out = sqp::solve(&p, st, &settings.sqp);
     let (rows, _) = sqp::Nlp::values(&p, &out.state).unwrap_or_default();
@@ -429,6 +497,8 @@ pub fn optimize(
         knots: p.knots(),
         variables: sqp::Nlp::n(&p),
         solve_time: t0.elapsed().as_secs_f64(),
+        start,
+        attempts: 1,
         feedback,
         trajectory,
         solution,

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use robots::spatial::{Se3, Vec3};
 use scenes::program::{Limits, evaluate};
 use scenes::{ContactPlan, SceneLibrary, Task, TaskId};
-use solver::to::{Report, Settings};
+use solver::to::{Report, Settings, StartUsed};
 
 fn task(id: &str) -> Task {
     SceneLibrary::builtin()
@@ -42,9 +42,11 @@ fn optimize_with(
     let r = solver::to::optimize(&t.scene, model, plan, &t.goal().targets, &ik, settings)
         .expect("the TO starts");
     eprintln!(
-        "{}: converged {} cost {:.4} (residual {:.4}, jerk {:.4}) iterations {} knots {} variables {} in {:.2} s",
+        "{}: converged {} from the {} start ({} attempts) cost {:.4} (residual {:.4}, jerk {:.4}) iterations {} knots {} variables {} in {:.2} s",
         t.id,
         r.converged,
+        r.start.name(),
+        r.attempts,
         r.cost,
         r.residual,
         r.jerk,
@@ -539,7 +541,13 @@ fn lifting_the_box_converges_and_its_physics_holds() {
 /// `(object, support)` pair has the object resting on the top of the support where the
 /// support ends, inside it (the goal's discrete part). Each object's distance from the goal's
 /// point, if it has one (a terminal cost, not a constraint), is printed.
-fn whole_plan(id: &str, file: &str, modes: usize, rests: &[(&str, &str)], settings: &Settings) {
+fn whole_plan(
+    id: &str,
+    file: &str,
+    modes: usize,
+    rests: &[(&str, &str)],
+    settings: &Settings,
+) -> Report {
     let t = task(id);
     let model = robots::g1::model();
     let p = plan(&t, file, usize::MAX);
@@ -582,6 +590,7 @@ fn whole_plan(id: &str, file: &str, modes: usize, rests: &[(&str, &str)], settin
             eprintln!("{object} ends {off:.3} m from the goal's point");
         }
     }
+    r
 }
 
 /// A whole reference plan: two steps, the grasp, the lift, ten steps carrying the box across
@@ -613,34 +622,39 @@ fn the_step_up_carrying_the_box_converges_and_its_physics_holds() {
 
 /// A whole reference plan: four steps in, the grasp low under the table top, the lift, three
 /// steps back pulling the box out, the place on the table top and the release (19 modes).
+/// From the balanced start it ends infeasible (the right sole 4.7 mm off at mode 16 after
+/// 100 iterations), so the default start falls back to the check's knots, which converge.
 #[test]
 fn the_box_from_under_the_table_converges_and_its_physics_holds() {
-    whole_plan(
+    let r = whole_plan(
         "under_table_pick_place/default/box_from_under_table",
         "under_table_pick_place.py",
         19,
         &[("box", "table_top")],
         &Settings::default(),
     );
+    assert_eq!(
+        (r.start, r.attempts),
+        (StartUsed::Check, 2),
+        "the balanced start failed and the check's converged"
+    );
 }
 
 /// A whole reference plan: three steps to box_b, the grasp, the lift, three steps, the place
 /// on box_a, the release; the same for box_c onto box_b (33 modes, 133 knots). From the plain
-/// check's knots it ends infeasible (the right palm 8.7 cm from box_b at its grasp), from the
-/// check with the CoM 2 cm inside the support it converges: 34 iterations, 1,001 s release
-/// beside another run.
+/// check's knots it ends infeasible (the right palm 8.7 cm from box_b at its grasp); the
+/// default start, the check with the CoM 2 cm inside the support, converges: 34 iterations,
+/// 939 s in the test build.
 #[test]
 fn the_tower_of_three_boxes_converges_from_a_balanced_start_and_its_physics_holds() {
-    whole_plan(
+    let r = whole_plan(
         "box_stacking/default/stack_three",
         "box_stacking.py",
         33,
         &[("box_b", "box_a"), ("box_c", "box_b")],
-        &Settings {
-            balanced_start: Some(0.02),
-            ..Settings::default()
-        },
+        &Settings::default(),
     );
+    assert_eq!((r.start, r.attempts), (StartUsed::Balanced, 1));
 }
 
 /// The most violated start row at `st` among those `keep` takes, and its feedback phrase.
