@@ -42,6 +42,10 @@ fn main() {
     if let Some(t) = std::env::var("T_MAX").ok().and_then(|v| v.parse().ok()) {
         settings.t_max = t;
     }
+    // DUR_DAMP=x sets the durations' relative damping.
+    if let Some(x) = std::env::var("DUR_DAMP").ok().and_then(|v| v.parse().ok()) {
+        settings.duration_damping = x;
+    }
     // STICKING=0 leaves out the sticking rows (for comparison).
     settings.sticking = std::env::var("STICKING").map_or(true, |v| v != "0");
     // START=check starts from the check's knots alone, BALANCE=m from the balanced check

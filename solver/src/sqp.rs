@@ -42,6 +42,12 @@ pub trait Nlp {
     fn stage(&self, _i: usize) -> Option<usize> {
         None
     }
+    /// The Levenberg–Marquardt damping of variable `i`, relative to the others': a variable
+    /// whose step the rows feel far more strongly than the rest's (a stage duration) needs
+    /// more damping for the model to hold along it.
+    fn damping_scale(&self, _i: usize) -> f64 {
+        1.0
+    }
     /// What variable `i` is, for trace lines.
     fn describe_var(&self, _i: usize) -> String {
         String::new()
@@ -227,7 +233,7 @@ fn build_qp<P: Nlp>(
         qp.add_square(&s.jac, s.value, s.weight);
     }
     for i in 0..n {
-        qp.add_p(i, i, damping);
+        qp.add_p(i, i, damping * p.damping_scale(i));
     }
     for r in rows {
         // An inequality satisfied by a wide margin cannot bind within a damped step.
@@ -599,6 +605,54 @@ mod tests {
         fn bounds(&self, _: &Vec<f64>, _: &mut Qp) {}
         fn name(&self) -> &'static str {
             "circle"
+        }
+    }
+
+    /// min (x − 1)² + (y − 1)² with y damped `scale` times harder than x.
+    struct Bowl {
+        scale: f64,
+    }
+
+    impl Nlp for Bowl {
+        type State = Vec<f64>;
+        fn n(&self) -> usize {
+            2
+        }
+        fn linearize(&self, s: &Vec<f64>) -> (Vec<Row>, Vec<Square>) {
+            let sq = |value, i| Square {
+                value,
+                jac: vec![(i, 1.0)],
+                weight: 2.0,
+            };
+            (vec![], vec![sq(s[0] - 1.0, 0), sq(s[1] - 1.0, 1)])
+        }
+        fn step(&self, s: &Vec<f64>, d: &[f64], scale: f64) -> Vec<f64> {
+            vec![s[0] + scale * d[0], s[1] + scale * d[1]]
+        }
+        fn bounds(&self, _: &Vec<f64>, _: &mut Qp) {}
+        fn damping_scale(&self, i: usize) -> f64 {
+            if i == 1 { self.scale } else { 1.0 }
+        }
+        fn name(&self) -> &'static str {
+            "bowl"
+        }
+    }
+
+    /// The QP's step along a variable shrinks with its damping scale as Levenberg–Marquardt
+    /// says: `d = g / (1 + μ s / 2)` for the cost `(x + d − 1)²` and damping `½ μ s d²`.
+    #[test]
+    fn a_variable_damped_harder_takes_the_shorter_step() {
+        let mu = 1.0;
+        for scale in [1.0, 100.0] {
+            let p = Bowl { scale };
+            let state = vec![0.0, 0.0];
+            let (rows, costs) = p.linearize(&state);
+            let qp = build_qp(&p, &state, &rows, &costs, 1.0, mu, &Settings::default());
+            let (status, d) = qp.solve(60);
+            assert_eq!(status, QpStatus::Solved);
+            let expect = |s: f64| 1.0 / (1.0 + 0.5 * mu * s);
+            assert!((d[0] - expect(1.0)).abs() < 1e-6, "{d:?}");
+            assert!((d[1] - expect(scale)).abs() < 1e-6, "scale {scale}: {d:?}");
         }
     }
 

@@ -40,10 +40,10 @@ fn reference_plan_is_kinematically_feasible() {
             ik["prefix"].as_u64(),
             ik["modes"].as_u64()
         ),
-        (Some(true), Some(15), Some(15))
+        (Some(true), Some(17), Some(17))
     );
     assert!(ik["failed_mode"].is_null() && ik["cause"].is_null());
-    assert_eq!(ik["knots"], 29);
+    assert_eq!(ik["knots"], 33);
     assert!(v["timing_ms"]["ik"].as_f64().unwrap() > 0.0);
 }
 

@@ -91,12 +91,12 @@ fn check_json_carries_the_section_12_fields() {
     assert_eq!(v["band"], "goal");
     assert_eq!(v["score"], 1.0);
     assert_eq!(v["goal_progress"], 1.0);
-    assert_eq!(v["modes"], 15);
+    assert_eq!(v["modes"], 17);
     assert!(v["ik"].is_null() && v["to"].is_null());
     assert!(v["timing_ms"]["total"].as_f64().unwrap() > 0.0);
     assert_eq!(
         v["feedback"],
-        "band goal (score 1.00): all 1 required channels match in the final mode of 15 modes; the kinematic check was not run (stage rules)"
+        "band goal (score 1.00): all 1 required channels match in the final mode of 17 modes; the kinematic check was not run (stage rules)"
     );
 }
 
@@ -112,7 +112,7 @@ fn plan_prints_the_expanded_sequence() {
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     let seq = &v["contact_mode_seq"];
     assert_eq!(seq["white_box"][0], serde_json::json!([6, 1, 1]));
-    assert_eq!(seq["white_box"][14], serde_json::json!([6, 8, 1]));
+    assert_eq!(seq["white_box"][16], serde_json::json!([6, 8, 1]));
     // walk(plan, 1): right foot lifts first, then lands on the same surface.
     assert_eq!(seq["right_sole"][1], serde_json::json!([]));
     assert_eq!(seq["right_sole"][2], serde_json::json!([1, 1]));

@@ -351,6 +351,21 @@ impl<'a> Planner<'a> {
         let edge = self.nearest_on_top(s, self.w.base, 0.0);
         let name = self.scene.objects[s].name.clone();
         self.approach(edge, 0.3, &name);
+        // walk(plan, 1) steps the right foot alone and leaves the left where it stood: a
+        // step-up from there splits the stance across the edge (PPP2's plan stepping only the
+        // right foot ended the TO with the left sole pulled 0.11 m off; with both feet
+        // stepped to table_short it converges), so the last walk steps both.
+        if let Some(Step::Walk(n @ 1)) = self.out.steps.last_mut() {
+            *n = 2;
+            if let Some(line) = self
+                .out
+                .summary
+                .last_mut()
+                .filter(|l| l.starts_with("walk 1 "))
+            {
+                *line = line.replacen("walk 1 ", "walk 2 ", 1);
+            }
+        }
         let rise = self.top(s) - self.top(self.w.support);
         let assist = self.w.holding.is_none() && rise > ASSIST_ABOVE;
         let on = ContactValue::Env { env_id: top_env };

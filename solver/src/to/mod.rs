@@ -39,6 +39,8 @@ pub struct Settings {
     pub w_duration: f64,
     /// Weight of the continuous goal at the last knot, per m².
     pub w_goal: f64,
+    /// Levenberg–Marquardt damping of each stage duration, relative to the other variables'.
+    pub duration_damping: f64,
     /// The SQP.
     pub sqp: sqp::Settings,
     /// Frame rate of the resampled trajectory, Hz.
@@ -101,6 +103,12 @@ impl Default for Settings {
             w_force: 1e-3,
             w_duration: 1e-2,
             w_goal: 10.0,
+            // A mode's duration scales every interval of it, the integration rows to second
+            // order. At 100 the under-table plan converges from the balanced start (69
+            // iterations; at 1 its right sole stays 4.7 mm off after 100, every accepted step
+            // gaining 2 %), but the long carry takes 53 iterations to cost 1.37 against 34 to
+            // 0.73, and PPP2 and the climb still fail: not the default yet.
+            duration_damping: 1.0,
             sqp: sqp::Settings {
                 max_iter: 150,
                 // Dynamics rows are bilinear (durations times accelerations, forces times
@@ -390,8 +398,51 @@ pub fn describe_row(p: &Problem, st: &problem::State, r: &Row) -> String {
         .map(|c| format!(" of {}", p.kin.scene.channels[c].name))
         .unwrap_or_default();
     format!(
-        "{what}{channel} in mode {mode}, violated by {:.4}",
-        r.violation()
+        "{what}{channel} in mode {mode}, violated by {:.4}{}",
+        r.violation(),
+        held_span(p, r)
+    )
+}
+
+/// For a row on a contact held over several modes, the span it is held over: the stance a
+/// later mode pulls on shows where the program must move it (a sole standing from mode 0
+/// through a step-up is one the walks never stepped).
+fn held_span(p: &Problem, r: &Row) -> String {
+    let contact = matches!(
+        r.label.what,
+        ik::What::Reach
+            | ik::What::Inside
+            | ik::What::Orientation
+            | ik::What::Heading
+            | ik::What::Dynamics("sticking")
+    );
+    let layout = &p.kin.layout;
+    let Some((c, ph)) = r
+        .label
+        .channel
+        .and_then(|c| Some((c, layout.knot_phase.get(r.label.knot)?.get(c).copied()??)))
+        .filter(|_| contact)
+    else {
+        return String::new();
+    };
+    // A switch knot that lifts the contact belongs to the mode after; that mode does not
+    // hold it.
+    let phase = &layout.phases[ph];
+    let modes = phase
+        .knots
+        .iter()
+        .map(|&k| (k, layout.knots[k].mode))
+        .filter(|&(k, m)| problem::mode_value(&p.kin, m, k, c) == phase.value)
+        .map(|(_, m)| m);
+    let (Some(first), Some(last)) = (modes.clone().min(), modes.max()) else {
+        return String::new();
+    };
+    if first == last {
+        return String::new();
+    }
+    format!(
+        " ({} holds that contact from mode {first} to mode {last})",
+        p.kin.scene.channels[c].name
     )
 }
 

@@ -1198,6 +1198,14 @@ impl Nlp for Problem<'_> {
         }
     }
 
+    fn damping_scale(&self, i: usize) -> f64 {
+        if i >= self.dur_offset {
+            self.settings.duration_damping
+        } else {
+            1.0
+        }
+    }
+
     fn describe_var(&self, i: usize) -> String {
         let nv = self.kin.model.nv;
         if i >= self.dur_offset {

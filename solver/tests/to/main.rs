@@ -620,6 +620,24 @@ fn the_step_up_carrying_the_box_converges_and_its_physics_holds() {
     );
 }
 
+/// A whole reference plan: one step, the grasp, the lift, two steps carrying the box so that
+/// both soles reach table_short, the 0.725 m step-up onto it with the box held, one step on
+/// it, the place on table_tall and the release (17 modes). Its earlier version stepped only
+/// the right foot, and the TO ended infeasible from either start with the left sole pulled
+/// 0.11–0.15 m off its start stance; stepping both feet to the table, it converges from the
+/// balanced start.
+#[test]
+fn the_step_up_onto_table_short_carrying_the_box_converges_and_its_physics_holds() {
+    let r = whole_plan(
+        "parkour_pick_place_2/default/place_box_on_table",
+        "parkour_pick_place_2.py",
+        17,
+        &[("white_box", "table_tall")],
+        &Settings::default(),
+    );
+    assert_eq!((r.start, r.attempts), (StartUsed::Balanced, 1));
+}
+
 /// A whole reference plan: four steps in, the grasp low under the table top, the lift, three
 /// steps back pulling the box out, the place on the table top and the release (19 modes).
 /// From the balanced start it ends infeasible (the right sole 4.7 mm off at mode 16 after
@@ -655,6 +673,45 @@ fn the_tower_of_three_boxes_converges_from_a_balanced_start_and_its_physics_hold
         &Settings::default(),
     );
     assert_eq!((r.start, r.attempts), (StartUsed::Balanced, 1));
+}
+
+/// A contact row names the span its contact is held over when that is more than one mode: in
+/// the PPP2 reference plan the left sole stands where the scene starts it through the first
+/// step (right foot) and the grasp, until the second walk lifts it in mode 7.
+#[test]
+fn a_contact_held_over_several_modes_is_named_with_its_span() {
+    let t = task("parkour_pick_place_2/default/place_box_on_table");
+    let model = robots::g1::model();
+    let (p, st) = warm_start(&t, &model, usize::MAX);
+    let (rows, _) = solver::sqp::Nlp::linearize(&p, &st);
+    let text = |channel: &str, knot: usize| {
+        let c = t.scene.channel_index(channel).expect("channel");
+        let r = rows
+            .iter()
+            .find(|r| {
+                r.label.what == solver::ik::What::Reach
+                    && r.label.channel == Some(c)
+                    && r.label.knot == knot
+            })
+            .expect("a reach row");
+        solver::to::describe_row(&p, &st, r)
+    };
+    let left = text("left_sole", 0);
+    assert!(
+        left.starts_with("reach of left_sole in mode 0, violated by")
+            && left.ends_with("(left_sole holds that contact from mode 0 to mode 6)"),
+        "{left}"
+    );
+    // The right sole lifts in mode 1: its first stance is mode 0's alone.
+    let right = text("right_sole", 0);
+    assert!(!right.contains("holds that contact"), "{right}");
+    // The palms hold the box from the grasp (mode 3) to the release (mode 16), whose switch
+    // knot belongs to the release.
+    let palm = text("left_ee", 4 * 16);
+    assert!(
+        palm.ends_with("(left_ee holds that contact from mode 3 to mode 15)"),
+        "{palm}"
+    );
 }
 
 /// The most violated start row at `st` among those `keep` takes, and its feedback phrase.
