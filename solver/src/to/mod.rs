@@ -107,7 +107,7 @@ impl Default for Settings {
             // order. At 100 the under-table plan converges from the balanced start (69
             // iterations; at 1 its right sole stays 4.7 mm off after 100, every accepted step
             // gaining 2 %), but the long carry takes 53 iterations to cost 1.37 against 34 to
-            // 0.73, and PPP2 and the climb still fail: not the default yet.
+            // 0.73, and PPP2's earlier plan and the climb still fail: not the default yet.
             duration_damping: 1.0,
             sqp: sqp::Settings {
                 max_iter: 150,
