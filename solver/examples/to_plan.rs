@@ -61,12 +61,13 @@ fn main() {
     let ik = solver::ik::check(&task.scene, &model, &plan, &ik_settings);
     eprintln!("ik: feasible {} in {:.2} s", ik.feasible, ik.solve_time);
     // WORST=1 solves once, from the balanced check when the start names one and it is
-    // feasible.
+    // feasible; without it `optimize` runs that check itself.
+    let worst = std::env::var_os("WORST").is_some();
     let first = match settings.start {
-        solver::to::Start::Check => None,
-        solver::to::Start::Balanced(m) | solver::to::Start::BalancedThenCheck(m) => {
+        solver::to::Start::Balanced(m) | solver::to::Start::BalancedThenCheck(m) if worst => {
             solver::ik::balanced(&task.scene, &model, &plan, &ik_settings, m)
         }
+        _ => None,
     };
     let worst_ik = first.as_ref().unwrap_or(&ik);
     let targets = &task.goal().targets;
@@ -79,7 +80,7 @@ fn main() {
         );
         if let (Ok((p, st)), true) = (
             solver::to::setup(&task.scene, &model, &plan, targets, worst_ik, &settings),
-            std::env::var_os("WORST").is_some(),
+            worst,
         ) {
             let (mut rows, _) = solver::sqp::Nlp::values(&p, &st).unwrap_or_default();
             rows.sort_by(|a, b| b.violation().total_cmp(&a.violation()));
@@ -95,7 +96,7 @@ fn main() {
     }
     // WORST=1 solves the problem directly instead of through `optimize`, and prints the rows
     // still violated at the end (no report: no drift, no `converged`, no trajectory).
-    if std::env::var_os("WORST").is_some()
+    if worst
         && let Ok((p, st)) =
             solver::to::setup(&task.scene, &model, &plan, targets, worst_ik, &settings)
     {
