@@ -54,6 +54,8 @@ pub struct SearchOptions {
     pub fps: f64,
     /// Draw the progress line inside this group (the sweep's) rather than alone.
     pub multi: Option<indicatif::MultiProgress>,
+    /// Evaluations shared with the other searches of this task (`ablate`'s variants).
+    pub shared: Option<crate::search::SharedEvaluations>,
 }
 
 /// Where a search keeps its files under `out`.
@@ -142,6 +144,7 @@ pub fn run(task: &Task, o: &SearchOptions) -> Result<(State, Summary), DriverErr
         workers: o.workers.max(1),
         backend,
         evaluator: Arc::new(evaluator(task, o)),
+        shared: o.shared.clone(),
     };
     let traffic = search.backend.clone();
     let rt = tokio::runtime::Builder::new_multi_thread()

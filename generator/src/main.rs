@@ -283,6 +283,7 @@ impl SearchArgs {
             keep: None,
             fps: solver::to::FPS,
             multi: None,
+            shared: None,
         })
     }
 }
@@ -737,6 +738,9 @@ fn cmd_ablate(
     let mut rows = Vec::new();
     for id in &ids {
         let task = task(lib, id)?;
+        // The three variants propose many of the same programs (the builtin's first child
+        // is its template in all three): each is evaluated once and charged to each search.
+        let shared = search::SharedEvaluations::default();
         let mut cells = Vec::new();
         for (name, single, feedback) in [
             ("SC", true, true),
@@ -750,7 +754,8 @@ fn cmd_ablate(
             if single {
                 a.budget = 1;
             }
-            let o = a.options(lib, None, false, !json)?;
+            let mut o = a.options(lib, None, false, !json)?;
+            o.shared = Some(shared.clone());
             let (_, s) = driver::run(&task, &o).map_err(driver_error)?;
             eprintln!(
                 "{id} {name}: {} nodes, valid {:.1} %, feasible {:.1} %, best score {:.3}, {:.1} s",

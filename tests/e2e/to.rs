@@ -107,3 +107,52 @@ fn a_search_to_the_to_stage_finds_valid_nodes_and_their_costs() {
     assert!(v["best_score"].as_f64().unwrap() > 2.0);
     assert!(v["best_cost"].as_f64().is_some() && v["first_valid_s"].as_f64().is_some());
 }
+
+/// Issue 6's criterion: with the builtin backend the search finds a valid plan for PPP2
+/// within a 40-node budget. The wall-time budget of 1 s ends the search after its first
+/// batch (the check comes before each batch), which keeps CI to one whole-plan TO: the
+/// first proposal, the builtin's step-up template, is valid and the rest of the batch
+/// repeats it.
+#[test]
+fn the_builtin_search_finds_a_valid_ppp2_plan_within_40_nodes() {
+    let dir = std::env::temp_dir().join(format!("motiondisco-ppp2-valid-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    let d = dir.to_str().unwrap();
+    let v = run_json(&[
+        "search",
+        super::PPP2,
+        "--backend",
+        "builtin",
+        "--budget",
+        "40",
+        "--wall-time",
+        "1",
+        "--seed",
+        "0",
+        "--stage",
+        "to",
+        "--json",
+        "--out",
+        d,
+    ]);
+    assert_eq!(v["stop"], "wall_time", "{v}");
+    assert!(v["valid"].as_u64().unwrap() >= 1, "{v}");
+    let first = v["first_valid_node"].as_u64().expect("a first valid node");
+    let rows = datasets::nodes::read_summary(
+        &dir.join("meta/nodes/parkour_pick_place_2.default.place_box_on_table.s0.parquet"),
+    )
+    .expect("nodes table");
+    std::fs::remove_dir_all(&dir).ok();
+    // The valid node counts among the first 40 evaluated children.
+    let evaluated: Vec<_> = rows.iter().filter(|r| r.evaluated()).collect();
+    let at = evaluated
+        .iter()
+        .position(|r| r.node_id == first)
+        .expect("the first valid node is an evaluated child");
+    assert!(at < 40, "valid at evaluated child {}", at + 1);
+    let r = evaluated[at];
+    assert_eq!(r.band, "valid", "{r:?}");
+    // Valid scores lie above the ik band's top (2).
+    assert!(r.score > 2.0, "{r:?}");
+    assert!(v["best_cost"].as_f64().is_some_and(f64::is_finite), "{v}");
+}

@@ -200,6 +200,38 @@ pub struct Search {
     pub backend: Arc<dyn Backend>,
     /// Evaluations by this.
     pub evaluator: Arc<Evaluator>,
+    /// Evaluations shared with other searches of the same task and evaluator, if any.
+    pub shared: Option<SharedEvaluations>,
+}
+
+/// Evaluations shared by searches of one task with one evaluator (the ablation's three
+/// variants propose many of the same programs): program text to its evaluated node. An
+/// evaluation is a function of the program alone, so sharing changes no score; a reused one
+/// is charged its measured time on the search's clock, so that first-valid times read as
+/// if it had run again (exactly so with one worker).
+#[derive(Clone, Debug, Default)]
+pub struct SharedEvaluations(Arc<Mutex<HashMap<String, Node>>>);
+
+impl SharedEvaluations {
+    fn get(&self, program: &str) -> Option<Node> {
+        let m = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        m.get(program).cloned()
+    }
+
+    fn put(&self, program: &str, n: &Node) {
+        let mut m = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        m.entry(program.to_string()).or_insert_with(|| n.clone());
+    }
+
+    /// Programs held.
+    pub fn len(&self) -> usize {
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).len()
+    }
+
+    /// Whether none is held.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
 }
 
 /// A drawn proposal: what to mutate and how.
@@ -250,6 +282,18 @@ struct Run {
     pool: Arc<Semaphore>,
     /// Evaluations of this run by program text.
     cache: Arc<Mutex<HashMap<String, Arc<OnceCell<Node>>>>>,
+    /// Seconds of reused shared evaluations, charged to the clock.
+    charged_s: Mutex<f64>,
+}
+
+impl Run {
+    fn charged_s(&self) -> f64 {
+        *self.charged_s.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn charge(&self, s: f64) {
+        *self.charged_s.lock().unwrap_or_else(|e| e.into_inner()) += s;
+    }
 }
 
 /// A backend failure that ends the proposal (and the search).
@@ -341,10 +385,11 @@ impl Search {
             embeddings: state.embeddings,
             pool: Arc::new(Semaphore::new(self.workers.max(1))),
             cache: Arc::default(),
+            charged_s: Mutex::new(0.0),
         });
         let started = Instant::now();
         let before = state.elapsed_s;
-        let elapsed = |s: &Instant| before + s.elapsed().as_secs_f64();
+        let elapsed = |s: &Instant| before + s.elapsed().as_secs_f64() + run.charged_s();
         state.stop = None;
         let stop = loop {
             let done = state.tree.evaluated();
@@ -762,6 +807,14 @@ impl Run {
             ));
             n.repeat_of = Some(m.id);
             copy_evaluation(&mut n, m);
+        } else if let Some(m) = self.search.shared.as_ref().and_then(|s| s.get(&n.program)) {
+            notes.push(format!(
+                "evaluated by an earlier search of this task: its evaluation reused, its {:.1} s charged",
+                m.clock.eval_s
+            ));
+            copy_evaluation(&mut n, &m);
+            n.clock.eval_s = m.clock.eval_s;
+            self.charge(m.clock.eval_s);
         } else {
             let cell = {
                 let mut c = self.cache.lock().unwrap_or_else(|e| e.into_inner());
@@ -777,13 +830,21 @@ impl Run {
                     };
                     let ev = self.search.evaluator.clone();
                     let program = n.program.clone();
+                    let t1 = Instant::now();
                     let out = tokio::task::spawn_blocking(move || {
                         let _permit = permit;
                         ev.evaluate(&program)
                     })
                     .await;
                     match out {
-                        Ok(o) => fill_evaluation(&mut e, &o),
+                        Ok(o) => {
+                            fill_evaluation(&mut e, &o);
+                            // The evaluation alone, without the wait for a worker.
+                            e.clock.eval_s = t1.elapsed().as_secs_f64();
+                            if let Some(s) = &self.search.shared {
+                                s.put(&n.program, &e);
+                            }
+                        }
                         Err(err) => internal_failure(&mut e, &err.to_string()),
                     }
                     e

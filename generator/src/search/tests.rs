@@ -30,6 +30,7 @@ fn search(backend: Arc<dyn Backend>, settings: Settings, nodes: usize, workers: 
         workers,
         backend,
         evaluator: Arc::new(Evaluator::new(t, Stage::Rules, Runner::InProcess)),
+        shared: None,
     }
 }
 
@@ -109,6 +110,81 @@ fn the_same_seed_gives_the_same_tree_with_any_number_of_workers() {
         None,
     );
     assert_ne!(timeless(&a.tree), timeless(&c.tree));
+}
+
+/// The tree without its wall-clock figures and notes (where an evaluation came from).
+fn without_origin(t: &Tree) -> Tree {
+    let mut t = timeless(t);
+    for n in &mut t.nodes {
+        n.notes.clear();
+    }
+    t
+}
+
+#[test]
+fn shared_evaluations_are_reused_across_searches_and_change_no_tree() {
+    const REUSED: &str = "evaluated by an earlier search of this task";
+    let shared = SharedEvaluations::default();
+    let with = |seed: u64, shared: Option<SharedEvaluations>| Search {
+        shared,
+        ..search(
+            builtin(),
+            Settings {
+                seed,
+                ..Settings::default()
+            },
+            12,
+            1,
+        )
+    };
+    let (a, _) = grow(&with(5, Some(shared.clone())), None);
+    // The first search finds nothing to reuse and holds each program it evaluated.
+    assert!(
+        a.tree
+            .nodes
+            .iter()
+            .all(|n| !n.notes.iter().any(|x| x.starts_with(REUSED)))
+    );
+    let programs: std::collections::BTreeSet<_> = a
+        .tree
+        .evaluated_nodes()
+        .map(|n| n.program.clone())
+        .collect();
+    assert_eq!(shared.len(), programs.len());
+    let (b, _) = grow(&with(6, Some(shared.clone())), None);
+    let (c, _) = grow(&with(6, None), None);
+    // Another seed's search with the evaluations shared is the search without them.
+    assert_eq!(without_origin(&b.tree), without_origin(&c.tree));
+    let reused: Vec<_> = b
+        .tree
+        .nodes
+        .iter()
+        .filter(|n| n.notes.iter().any(|x| x.starts_with(REUSED)))
+        .collect();
+    assert!(
+        !reused.is_empty(),
+        "the builtin's template is in both searches"
+    );
+    assert!(reused.iter().all(|n| programs.contains(&n.program)));
+    // Programs the first search never saw were evaluated, and held for the next.
+    assert!(
+        b.tree
+            .evaluated_nodes()
+            .any(|n| !programs.contains(&n.program))
+    );
+    assert!(shared.len() > programs.len());
+    // A reused evaluation is charged to the clock: each node is created after the time
+    // charged before it.
+    let mut charged = 0.0;
+    for n in &b.tree.nodes {
+        if reused.iter().any(|r| r.id == n.id) {
+            assert!(n.clock.eval_s > 0.0);
+            charged += n.clock.eval_s;
+        }
+        if n.parent.is_some() {
+            assert!(n.clock.created_s >= charged, "node {}", n.id);
+        }
+    }
 }
 
 #[test]

@@ -325,6 +325,7 @@ fn search_options(o: &SweepOptions, u: &Unit, multi: &MultiProgress) -> SearchOp
         keep: Some(Arc::new(Mutex::new(HashMap::new()))),
         fps: c.output.fps,
         multi: Some(multi.clone()),
+        shared: None,
     }
 }
 
