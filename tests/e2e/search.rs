@@ -395,3 +395,71 @@ fn a_search_through_the_example_plugin_uses_its_embeddings() {
     assert_eq!(v["llm_calls"], 16 * 5, "{v}");
     let _ = std::fs::remove_dir_all(out);
 }
+
+/// `ablate`: the three variants of Table 1 per task, SC at one node, as JSON and as the
+/// table, at the rules stage (the columns that need the TO come from the same summaries).
+#[test]
+fn ablate_runs_the_three_variants_on_each_task_and_prints_table_1() {
+    let tasks = [PPP2, "box_stacking/default/stack_three"];
+    let args = |json: bool| {
+        let mut a = vec![
+            "ablate",
+            "--backend",
+            "builtin",
+            "--budget",
+            "3",
+            "--stage",
+            "rules",
+            "--seed",
+            "2",
+        ];
+        for t in tasks {
+            a.extend(["--task", t]);
+        }
+        if json {
+            a.push("--json");
+        }
+        a
+    };
+    let v = json_of(&motiondisco(&args(true)));
+    assert_eq!(
+        (v["budget"].as_u64(), v["seed"].as_u64()),
+        (Some(3), Some(2))
+    );
+    let rows = v["tasks"].as_array().expect("tasks");
+    assert_eq!(rows.len(), 2, "{v}");
+    for (row, id) in rows.iter().zip(tasks) {
+        assert_eq!(row["task"], id);
+        let runs = &row["runs"];
+        // The single call is one node; the searches spend the budget (or run dry).
+        assert_eq!(runs["SC"]["nodes"], 1, "{row}");
+        for k in ["MD w/o TF", "MD"] {
+            let n = runs[k]["nodes"].as_u64().expect("nodes");
+            assert!((1..=3).contains(&n), "{k}: {row}");
+            assert!(runs[k]["llm_calls"].as_u64().unwrap() >= n, "{k}: {row}");
+            for key in ["valid_pct", "best_score", "first_valid_s", "best_cost"] {
+                assert!(runs[k].get(key).is_some(), "{k} lacks {key}: {row}");
+            }
+        }
+        // The rules stage scores below the ik band (2) and never reaches valid.
+        for k in ["SC", "MD w/o TF", "MD"] {
+            let b = runs[k]["best_score"].as_f64().expect("best_score");
+            assert!(b > 0.0 && b <= 2.0, "{k}: {row}");
+            assert_eq!(runs[k]["valid"], 0, "{k}: {row}");
+        }
+    }
+    let out = motiondisco(&args(false));
+    assert_eq!(out.status.code(), Some(0));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("MD w/o TF") && text.contains("SC cost"),
+        "{text}"
+    );
+    for id in tasks {
+        assert_eq!(
+            text.lines().filter(|l| l.starts_with(id)).count(),
+            1,
+            "{text}"
+        );
+    }
+}

@@ -204,6 +204,9 @@ pub struct Search {
     pub shared: Option<SharedEvaluations>,
 }
 
+/// The note of a node whose evaluation came from `SharedEvaluations`.
+const SHARED_NOTE: &str = "evaluated by an earlier search of this task";
+
 /// Evaluations shared by searches of one task with one evaluator (the ablation's three
 /// variants propose many of the same programs): program text to its evaluated node. An
 /// evaluation is a function of the program alone, so sharing changes no score; a reused one
@@ -807,14 +810,6 @@ impl Run {
             ));
             n.repeat_of = Some(m.id);
             copy_evaluation(&mut n, m);
-        } else if let Some(m) = self.search.shared.as_ref().and_then(|s| s.get(&n.program)) {
-            notes.push(format!(
-                "evaluated by an earlier search of this task: its evaluation reused, its {:.1} s charged",
-                m.clock.eval_s
-            ));
-            copy_evaluation(&mut n, &m);
-            n.clock.eval_s = m.clock.eval_s;
-            self.charge(m.clock.eval_s);
         } else {
             let cell = {
                 let mut c = self.cache.lock().unwrap_or_else(|e| e.into_inner());
@@ -824,6 +819,15 @@ impl Run {
             let done = cell
                 .get_or_init(|| async {
                     let mut e = Node::new(0, None, Mutation::Diff, 0, String::new());
+                    // Inside the cell, so that batch-mates with one program charge it once.
+                    let shared = self.search.shared.as_ref();
+                    if let Some(m) = shared.and_then(|s| s.get(&n.program)) {
+                        copy_evaluation(&mut e, &m);
+                        e.clock.eval_s = m.clock.eval_s;
+                        e.notes.push(SHARED_NOTE.into());
+                        self.charge(m.clock.eval_s);
+                        return e;
+                    }
                     let Ok(permit) = self.pool.clone().acquire_owned().await else {
                         internal_failure(&mut e, "the evaluation pool is closed");
                         return e;
@@ -852,6 +856,13 @@ impl Run {
                 .await;
             copy_evaluation(&mut n, done);
             n.clock.eval_s = t0.elapsed().as_secs_f64();
+            if done.notes.iter().any(|x| x == SHARED_NOTE) {
+                notes.push(format!(
+                    "{SHARED_NOTE}: its evaluation reused, its {:.1} s charged",
+                    done.clock.eval_s
+                ));
+                n.clock.eval_s = done.clock.eval_s;
+            }
         }
         n.notes = notes;
         Slot::Node(Box::new(n))

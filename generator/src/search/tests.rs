@@ -123,7 +123,7 @@ fn without_origin(t: &Tree) -> Tree {
 
 #[test]
 fn shared_evaluations_are_reused_across_searches_and_change_no_tree() {
-    const REUSED: &str = "evaluated by an earlier search of this task";
+    const REUSED: &str = SHARED_NOTE;
     let shared = SharedEvaluations::default();
     let with = |seed: u64, shared: Option<SharedEvaluations>| Search {
         shared,
@@ -173,18 +173,38 @@ fn shared_evaluations_are_reused_across_searches_and_change_no_tree() {
             .any(|n| !programs.contains(&n.program))
     );
     assert!(shared.len() > programs.len());
-    // A reused evaluation is charged to the clock: each node is created after the time
-    // charged before it.
-    let mut charged = 0.0;
-    for n in &b.tree.nodes {
-        if reused.iter().any(|r| r.id == n.id) {
-            assert!(n.clock.eval_s > 0.0);
-            charged += n.clock.eval_s;
-        }
-        if n.parent.is_some() {
-            assert!(n.clock.created_s >= charged, "node {}", n.id);
-        }
+    // A reused evaluation is charged to the clock once per program, batch-mates that
+    // propose it too included: with every held evaluation made to have taken 1000 s, a
+    // third search is 1000 s older for each program it reused, and only that.
+    for e in shared.0.lock().unwrap().values_mut() {
+        e.clock.eval_s = 1000.0;
     }
+    let (d, _) = grow(&with(6, Some(shared.clone())), None);
+    assert_eq!(without_origin(&d.tree), without_origin(&c.tree));
+    let charged: std::collections::BTreeSet<_> = d
+        .tree
+        .nodes
+        .iter()
+        .filter(|n| n.notes.iter().any(|x| x.starts_with(REUSED)))
+        .map(|n| n.program.clone())
+        .collect();
+    // The template is proposed by several batch-mates of the first batch.
+    let first_batch = d.tree.nodes.iter().filter(|n| n.parent.is_some()).take(4);
+    assert!(first_batch.filter(|n| charged.contains(&n.program)).count() >= 2);
+    let k = charged.len() as f64;
+    assert!(
+        d.elapsed_s >= 1000.0 * k && d.elapsed_s < 1000.0 * k + 60.0,
+        "{}",
+        d.elapsed_s
+    );
+    // Each node is created after the time charged before it.
+    let first = d
+        .tree
+        .nodes
+        .iter()
+        .find(|n| charged.contains(&n.program))
+        .unwrap();
+    assert!(first.clock.created_s >= 1000.0 && first.clock.eval_s == 1000.0);
 }
 
 #[test]
