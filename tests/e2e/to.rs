@@ -108,8 +108,8 @@ fn a_search_to_the_to_stage_finds_valid_nodes_and_their_costs() {
     assert!(v["best_cost"].as_f64().is_some() && v["first_valid_s"].as_f64().is_some());
 }
 
-/// Issue 6's criterion: with the builtin backend the search finds a valid plan for PPP2
-/// within a 40-node budget. The wall-time budget of 1 s ends the search after its first
+/// With the builtin backend the search finds a valid plan for PPP2 within a 40-node
+/// budget. The wall-time budget of 1 s ends the search after its first
 /// batch (the check comes before each batch), which keeps CI to one whole-plan TO: the
 /// first proposal, the builtin's step-up template, is valid and the rest of the batch
 /// repeats it.
