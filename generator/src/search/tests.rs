@@ -123,7 +123,6 @@ fn without_origin(t: &Tree) -> Tree {
 
 #[test]
 fn shared_evaluations_are_reused_across_searches_and_change_no_tree() {
-    const REUSED: &str = SHARED_NOTE;
     let shared = SharedEvaluations::default();
     let with = |seed: u64, shared: Option<SharedEvaluations>| Search {
         shared,
@@ -143,7 +142,7 @@ fn shared_evaluations_are_reused_across_searches_and_change_no_tree() {
         a.tree
             .nodes
             .iter()
-            .all(|n| !n.notes.iter().any(|x| x.starts_with(REUSED)))
+            .all(|n| !n.notes.iter().any(|x| x.starts_with(SHARED_NOTE)))
     );
     let programs: std::collections::BTreeSet<_> = a
         .tree
@@ -159,7 +158,7 @@ fn shared_evaluations_are_reused_across_searches_and_change_no_tree() {
         .tree
         .nodes
         .iter()
-        .filter(|n| n.notes.iter().any(|x| x.starts_with(REUSED)))
+        .filter(|n| n.notes.iter().any(|x| x.starts_with(SHARED_NOTE)))
         .collect();
     assert!(
         !reused.is_empty(),
@@ -185,7 +184,7 @@ fn shared_evaluations_are_reused_across_searches_and_change_no_tree() {
         .tree
         .nodes
         .iter()
-        .filter(|n| n.notes.iter().any(|x| x.starts_with(REUSED)))
+        .filter(|n| n.notes.iter().any(|x| x.starts_with(SHARED_NOTE)))
         .map(|n| n.program.clone())
         .collect();
     // The template is proposed by several batch-mates of the first batch.
@@ -197,7 +196,7 @@ fn shared_evaluations_are_reused_across_searches_and_change_no_tree() {
         "{}",
         d.elapsed_s
     );
-    // Each node is created after the time charged before it.
+    // The first node with a reused evaluation is created after its charge.
     let first = d
         .tree
         .nodes
