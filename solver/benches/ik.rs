@@ -1,6 +1,7 @@
 //! Kinematic-check benchmark: wall time per plan over the reference plans (one core).
 //! Run with `cargo bench -p solver`. Targets: median < 0.3 s, max < 1 s. `BENCH_QP=structured`
-//! solves the QPs with the structured interior point instead of clarabel, for comparison.
+//! solves the QPs with the structured interior point instead of clarabel, for comparison;
+//! `BENCH_PLAN=text` runs only the plans whose fixture name contains `text`.
 
 use std::path::PathBuf;
 
@@ -71,7 +72,8 @@ fn main() {
         "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8}",
         "plan", "modes", "verdict", "solves", "QPs", "time s"
     );
-    for (id, file) in PLANS {
+    let only = std::env::var("BENCH_PLAN").unwrap_or_default();
+    for (id, file) in PLANS.iter().filter(|(_, f)| f.contains(only.as_str())) {
         let (Ok(tid), Ok(src)) = (TaskId::parse(id), std::fs::read_to_string(dir.join(file)))
         else {
             continue;

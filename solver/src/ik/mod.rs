@@ -132,6 +132,18 @@ fn trace_knots(p: &Problem, state: &State, status: Status, rows: &[Row]) {
     for r in worst.iter().take(8) {
         eprintln!("  violated by {:.4}: {:?}", r.violation(), r.label);
     }
+    // What holds the worst row back: the inequalities binding at its knot.
+    if let Some(w) = worst.first() {
+        for r in rows
+            .iter()
+            .filter(|r| r.label.knot == w.label.knot && !r.eq && r.value.abs() < 1e-3)
+        {
+            eprintln!(
+                "  binding at knot {} ({:+.4}): {:?}",
+                w.label.knot, r.value, r.label
+            );
+        }
+    }
     for (k, q) in state.q.iter().enumerate() {
         robots::forward_kinematics(p.model, &mut data, q);
         let mut line = format!(
