@@ -213,8 +213,8 @@ fn steps_from_a_flat_footed_stance_are_feasible() {
     feasible_outcome(id, &plan, r);
 }
 
-/// The box set on the table, a palm-assisted climb onto the table and another onto the box,
-/// then the two-palm grasp of the banana and its lift off the shelf.
+/// The box set on the table, a palm-assisted climb onto the table, the step onto the box
+/// without the hands, then the two-palm grasp of the banana and its lift off the shelf.
 #[test]
 fn banana_reference_plan_is_feasible() {
     let id = "banana/default/grasp_banana";
@@ -372,8 +372,8 @@ fn climb_table_box_reference_plan_is_feasible() {
         "climb_table_box/default/on_table_with_box",
         "climb_table_box.py",
     );
-    // The box set down in mode 11 stays where the soles that land in modes 16 and 18 leave it
-    // room: on the table top (0.70 + 0.125 + 5 mm) at the end.
+    // The box, carried up the step, is set down on the table top (0.70 + 0.125 + 5 mm)
+    // beside the soles that landed there in modes 10 and 12.
     let last = r.knots.last().expect("knots");
     assert!(
         (last.objects[0].1[2] - 0.83).abs() < 1e-3,

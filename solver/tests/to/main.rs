@@ -593,6 +593,21 @@ fn whole_plan(
     r
 }
 
+/// [`whole_plan`] with the default settings, which must answer from `start` after `attempts`
+/// solves: `(Balanced, 1)` when the balanced start converges, `(Check, 2)` when it fails and
+/// the check's knots converge.
+fn whole_plan_from(
+    id: &str,
+    file: &str,
+    modes: usize,
+    rests: &[(&str, &str)],
+    start: (StartUsed, usize),
+) -> Report {
+    let r = whole_plan(id, file, modes, rests, &Settings::default());
+    assert_eq!((r.start, r.attempts), start, "the start that answered");
+    r
+}
+
 /// A whole reference plan: two steps, the grasp, the lift, ten steps carrying the box across
 /// the room, the place on the far table and the release (29 modes, 117 knots).
 #[test]
@@ -628,14 +643,47 @@ fn the_step_up_carrying_the_box_converges_and_its_physics_holds() {
 /// balanced start.
 #[test]
 fn the_step_up_onto_table_short_carrying_the_box_converges_and_its_physics_holds() {
-    let r = whole_plan(
+    whole_plan_from(
         "parkour_pick_place_2/default/place_box_on_table",
         "parkour_pick_place_2.py",
         17,
         &[("white_box", "table_tall")],
-        &Settings::default(),
+        (StartUsed::Balanced, 1),
     );
-    assert_eq!((r.start, r.attempts), (StartUsed::Balanced, 1));
+}
+
+/// A whole reference plan: one step, the grasp, the lift, two steps carrying the box, the
+/// 0.70 m step-up onto the table with the box held (right foot, then left), the place on the
+/// table top and the release (15 modes, 61 knots). Its earlier version set the box on the
+/// table first and climbed with both palms on the table top; from the plain start that TO
+/// ended infeasible with a palm 9.9 cm outside the top. Carried up as in PPP2 it converges
+/// from the check's knots after the balanced start fails.
+#[test]
+fn the_climb_onto_the_table_carrying_the_box_converges_and_its_physics_holds() {
+    whole_plan_from(
+        "climb_table_box/default/on_table_with_box",
+        "climb_table_box.py",
+        15,
+        &[("box", "table")],
+        (StartUsed::Check, 2),
+    );
+}
+
+/// A whole reference plan: two steps, the grasp, the lift, three steps carrying the box, the
+/// place on the table top, the palm-assisted climb onto the table, the step onto the box
+/// (0.30 m up) without the hands, the two-palm grasp of the banana and its lift off the shelf
+/// (27 modes, 109 knots). Its earlier version climbed onto the box with both palms on the
+/// box's top; from the check's knots that TO ended infeasible after 71 iterations (875 s
+/// release), the left palm 3.6 cm off the box top in mode 21.
+#[test]
+fn the_banana_grasped_from_atop_the_box_converges_and_its_physics_holds() {
+    whole_plan_from(
+        "banana/default/grasp_banana",
+        "banana.py",
+        27,
+        &[("box", "table")],
+        (StartUsed::Balanced, 1),
+    );
 }
 
 /// A whole reference plan: four steps in, the grasp low under the table top, the lift, three
@@ -644,17 +692,12 @@ fn the_step_up_onto_table_short_carrying_the_box_converges_and_its_physics_holds
 /// 100 iterations), so the default start falls back to the check's knots, which converge.
 #[test]
 fn the_box_from_under_the_table_converges_and_its_physics_holds() {
-    let r = whole_plan(
+    whole_plan_from(
         "under_table_pick_place/default/box_from_under_table",
         "under_table_pick_place.py",
         19,
         &[("box", "table_top")],
-        &Settings::default(),
-    );
-    assert_eq!(
-        (r.start, r.attempts),
         (StartUsed::Check, 2),
-        "the balanced start failed and the check's converged"
     );
 }
 
@@ -665,14 +708,13 @@ fn the_box_from_under_the_table_converges_and_its_physics_holds() {
 /// 939 s in the test build.
 #[test]
 fn the_tower_of_three_boxes_converges_from_a_balanced_start_and_its_physics_holds() {
-    let r = whole_plan(
+    whole_plan_from(
         "box_stacking/default/stack_three",
         "box_stacking.py",
         33,
         &[("box_b", "box_a"), ("box_c", "box_b")],
-        &Settings::default(),
+        (StartUsed::Balanced, 1),
     );
-    assert_eq!((r.start, r.attempts), (StartUsed::Balanced, 1));
 }
 
 /// A contact row names the span its contact is held over when that is more than one mode: in
