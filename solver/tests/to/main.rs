@@ -621,6 +621,21 @@ fn the_long_carry_converges_and_its_physics_holds() {
     );
 }
 
+/// A whole reference plan: three steps to box_1, the grasp, the lift, one step, the place on
+/// wall_left's top, the release; four steps to box_2, the same onto wall_right's top; five
+/// steps on, then out onto the exit (41 modes, 165 knots, 28,148 variables): 29 iterations
+/// from the balanced start, 351 s release.
+#[test]
+fn the_way_through_the_clutter_converges_and_its_physics_holds() {
+    whole_plan_from(
+        "move_through_clutter/default/reach_exit",
+        "move_through_clutter.py",
+        41,
+        &[("box_1", "wall_left"), ("box_2", "wall_right")],
+        (StartUsed::Balanced, 1),
+    );
+}
+
 /// A whole reference plan: the grasp, two steps carrying the box, the step-up onto table_low
 /// with the box held, one step on it, the place on the platform (15 modes). Its
 /// double-support mode of the step-up needs more than 3 s to keep the contacts in place.
