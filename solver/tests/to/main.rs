@@ -670,8 +670,8 @@ fn the_step_up_onto_table_short_carrying_the_box_converges_and_its_physics_holds
 /// A whole reference plan: one step, the grasp, the lift, two steps carrying the box, the
 /// 0.70 m step-up onto the table with the box held (right foot, then left), the place on the
 /// table top and the release (15 modes, 61 knots). Its earlier version set the box on the
-/// table first and climbed with both palms on the table top; from the plain start that TO
-/// ended infeasible with a palm 9.9 cm outside the top. Carried up as in PPP2 it converges
+/// table first and climbed with both palms on the table top, and its TO ended infeasible
+/// with a palm off the top where the palms went down. Carried up as in PPP2 it converges
 /// from the check's knots after the balanced start fails.
 #[test]
 fn the_climb_onto_the_table_carrying_the_box_converges_and_its_physics_holds() {
