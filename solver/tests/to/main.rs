@@ -541,18 +541,12 @@ fn lifting_the_box_converges_and_its_physics_holds() {
 /// `(object, support)` pair has the object resting on the top of the support where the
 /// support ends, inside it (the goal's discrete part). Each object's distance from the goal's
 /// point, if it has one (a terminal cost, not a constraint), is printed.
-fn whole_plan(
-    id: &str,
-    file: &str,
-    modes: usize,
-    rests: &[(&str, &str)],
-    settings: &Settings,
-) -> Report {
+fn whole_plan(id: &str, file: &str, modes: usize, rests: &[(&str, &str)]) -> Report {
     let t = task(id);
     let model = robots::g1::model();
     let p = plan(&t, file, usize::MAX);
     assert_eq!(p.modes.len(), modes);
-    let r = optimize_with(&t, &p, &model, settings);
+    let r = optimize(&t, &p, &model);
     reevaluate(&t, &p, &model, &r);
     let last = r.trajectory.frames.last().expect("frames");
     let slot = |name: &str| {
@@ -593,8 +587,7 @@ fn whole_plan(
     r
 }
 
-/// [`whole_plan`] with the default settings, which must answer from `start` after `attempts`
-/// solves: `(Balanced, 1)` when the balanced start converges, `(Check, 2)` when it fails and
+/// [`whole_plan`], which must answer from `start` after `attempts` solves: `(Balanced, 1)` when the balanced start converges, `(Check, 2)` when it fails and
 /// the check's knots converge.
 fn whole_plan_from(
     id: &str,
@@ -603,7 +596,7 @@ fn whole_plan_from(
     rests: &[(&str, &str)],
     start: (StartUsed, usize),
 ) -> Report {
-    let r = whole_plan(id, file, modes, rests, &Settings::default());
+    let r = whole_plan(id, file, modes, rests);
     assert_eq!((r.start, r.attempts), start, "the start that answered");
     r
 }
@@ -617,7 +610,6 @@ fn the_long_carry_converges_and_its_physics_holds() {
         "long_distance_pick_place.py",
         29,
         &[("box", "table")],
-        &Settings::default(),
     );
 }
 
@@ -646,7 +638,6 @@ fn the_step_up_carrying_the_box_converges_and_its_physics_holds() {
         "parkour_pick_place_1.py",
         15,
         &[("box", "platform")],
-        &Settings::default(),
     );
 }
 
