@@ -234,14 +234,43 @@ fn banana_reference_plan_is_feasible() {
 }
 
 /// Intent: from the table top, without the box to stand on, the banana is out of reach.
+/// Without balance that holds on clarabel's path only: the structured interior point's QPs
+/// find the grasp with the pelvis over the table's far edge (scenes/data/banana.toml). With
+/// the CoM over the soles, as holding the grasp needs, neither QP solver finds one.
 #[test]
 fn banana_from_the_table_top_fails_at_the_grasp() {
-    let r = fails_at("banana/default/grasp_banana", "banana_from_table.py", 13);
+    let id = "banana/default/grasp_banana";
+    let r = fails_at(id, "banana_from_table.py", 13);
     let channel = r.cause.and_then(|c| c.channel);
     assert!(
         matches!(channel.as_deref(), Some("left_ee" | "right_ee")),
         "{channel:?}"
     );
+    let t = task(id);
+    let (plan, _) = evaluate(
+        &t.scene,
+        &fixture("banana_from_table.py"),
+        &Limits::default(),
+    )
+    .expect("runs");
+    let model = robots::g1::model();
+    let balanced = solver::ik::Weights {
+        balance: Some(0.0),
+        ..Default::default()
+    };
+    for structured in [false, true] {
+        let settings = Settings {
+            structured,
+            ..Settings::default()
+        };
+        let r = solver::ik::check_with(&t.scene, &model, &plan, &settings, &balanced);
+        assert_eq!(
+            (r.feasible, r.failed_mode),
+            (false, Some(13)),
+            "balanced, structured {structured}: {}",
+            r.feedback
+        );
+    }
 }
 
 #[test]
