@@ -31,9 +31,16 @@ fn run(id: &str, file: &str) -> (ContactPlan, Report) {
     run_source(id, file, &fixture(file))
 }
 
+/// The contact plan that program `src` builds in `t`'s scene.
+fn plan_of(t: &Task, src: &str) -> ContactPlan {
+    evaluate(&t.scene, src, &Limits::default())
+        .expect("the plan runs")
+        .0
+}
+
 fn run_source(id: &str, file: &str, src: &str) -> (ContactPlan, Report) {
     let t = task(id);
-    let (plan, _) = evaluate(&t.scene, src, &Limits::default()).expect("the plan runs");
+    let plan = plan_of(&t, src);
     let model = robots::g1::model();
     let report = check(&t.scene, &model, &plan, &Settings::default());
     eprintln!(
@@ -247,12 +254,7 @@ fn banana_from_the_table_top_fails_at_the_grasp() {
         "{channel:?}"
     );
     let t = task(id);
-    let (plan, _) = evaluate(
-        &t.scene,
-        &fixture("banana_from_table.py"),
-        &Limits::default(),
-    )
-    .expect("runs");
+    let plan = plan_of(&t, &fixture("banana_from_table.py"));
     let model = robots::g1::model();
     let balanced = solver::ik::Weights {
         balance: Some(0.0),

@@ -587,8 +587,9 @@ fn whole_plan(id: &str, file: &str, modes: usize, rests: &[(&str, &str)]) -> Rep
     r
 }
 
-/// [`whole_plan`], which must answer from `start` after `attempts` solves: `(Balanced, 1)` when the balanced start converges, `(Check, 2)` when it fails and
-/// the check's knots converge.
+/// [`whole_plan`], which must answer from `start` after `attempts` solves: `(Balanced, 1)`
+/// when the balanced start converges, `(Check, 2)` when it fails and the check's knots
+/// converge.
 fn whole_plan_from(
     id: &str,
     file: &str,
