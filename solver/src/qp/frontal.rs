@@ -53,23 +53,46 @@ impl Symbolic {
         for (p, &u) in unknown.iter().enumerate() {
             pos[u] = p;
         }
-        let mut entries: Vec<(usize, usize)> = pairs
+        // A counting sort by column, then each column's rows deduplicated with a marker and
+        // sorted: linear in the pairs, where one sort of all of them (millions for a long
+        // plan's condensed inequalities) was most of a QP's setup.
+        let entries: Vec<(u32, u32)> = pairs
             .map(|(a, b)| {
                 let (pa, pb) = (pos[a], pos[b]);
-                (pa.min(pb), pa.max(pb))
+                (pa.min(pb) as u32, pa.max(pb) as u32)
             })
-            .chain((0..n).map(|p| (p, p)))
             .collect();
-        entries.sort_unstable();
-        entries.dedup();
-        let mut col = vec![0; n + 1];
-        let mut row = Vec::with_capacity(entries.len());
-        for &(c, r) in &entries {
-            col[c + 1] += 1;
-            row.push(r);
+        let mut begin = vec![0usize; n + 1];
+        for &(c, _) in &entries {
+            begin[c as usize + 1] += 1;
         }
         for c in 0..n {
-            col[c + 1] += col[c];
+            begin[c + 1] += begin[c];
+        }
+        let mut fill = begin.clone();
+        let mut bucket = vec![0u32; entries.len()];
+        for &(c, r) in &entries {
+            bucket[fill[c as usize]] = r;
+            fill[c as usize] += 1;
+        }
+        drop(entries);
+        let mut mark = vec![usize::MAX; n];
+        let mut col = vec![0; n + 1];
+        let mut row: Vec<usize> = Vec::with_capacity(bucket.len() / 2 + n);
+        for c in 0..n {
+            let first = row.len();
+            // The diagonal is always present, and first.
+            mark[c] = c;
+            row.push(c);
+            for &r in &bucket[begin[c]..begin[c + 1]] {
+                let r = r as usize;
+                if mark[r] != c {
+                    mark[r] = c;
+                    row.push(r);
+                }
+            }
+            row[first..].sort_unstable();
+            col[c + 1] = row.len();
         }
         let mut groups = Vec::new();
         let mut start = 0;

@@ -191,6 +191,14 @@ impl Kkt {
                 group[k] = *g;
             }
         }
+        // P's diagonal, summed in P's order (one pass; a scan of P per separable variable
+        // was quadratic).
+        let mut p_diag: Vec<f64> = vec![std::iter::empty::<f64>().sum(); n];
+        for &(a, b, v) in pr.p {
+            if a == b && candidate[a] {
+                p_diag[a] += v;
+            }
+        }
         let mut separable: Vec<Separable> = Vec::new();
         for i in 0..n {
             if !candidate[i] {
@@ -214,11 +222,7 @@ impl Kkt {
                         .collect()
                 })
                 .collect();
-            let p_diag =
-                pr.p.iter()
-                    .filter(|&&(a, b, _)| a == i && b == i)
-                    .map(|t| t.2)
-                    .sum();
+            let p_diag = p_diag[i];
             separable.push(Separable {
                 var: i,
                 p_diag,
@@ -235,20 +239,30 @@ impl Kkt {
             let row = kid(n + r);
             a.iter().filter_map(move |&(i, _)| Some((row?, kid(i)?)))
         });
-        let g_pairs = pr.le.iter().flat_map(|(a, _)| {
-            a.iter().enumerate().flat_map(move |(k, &(i, _))| {
-                a[k..]
-                    .iter()
-                    .filter_map(move |&(j, _)| Some((kid(i)?, kid(j)?)))
+        // Each inequality row, and each separable variable's rows, couple their kept support
+        // pairwise. Many share one support (a contact's three position rows, an equality's
+        // two L1 rows, a slack and its rows), so each distinct support enters the pattern
+        // once: the pairs would otherwise number millions on a long plan.
+        let mut cliques: Vec<Vec<usize>> = pr
+            .le
+            .iter()
+            .map(|(a, _)| {
+                let mut support: Vec<usize> = a.iter().filter_map(|&(i, _)| kid(i)).collect();
+                support.sort_unstable();
+                support.dedup();
+                support
             })
-        });
-        let s_pairs = separable.iter().flat_map(|sp| {
-            sp.support
+            .chain(separable.iter().map(|sp| sp.support.clone()))
+            .collect();
+        cliques.sort_unstable();
+        cliques.dedup();
+        let g_pairs = cliques.iter().flat_map(|support| {
+            support
                 .iter()
                 .enumerate()
-                .flat_map(move |(k, &a)| sp.support[k..].iter().map(move |&b| (a, b)))
+                .flat_map(move |(k, &a)| support[k..].iter().map(move |&b| (a, b)))
         });
-        let sym = Symbolic::new(&group, p_pairs.chain(e_pairs).chain(g_pairs).chain(s_pairs));
+        let sym = Symbolic::new(&group, p_pairs.chain(e_pairs).chain(g_pairs));
         let at = |a: usize, b: usize| sym.entry(a, b).unwrap_or(usize::MAX);
         for sp in &mut separable {
             for (k, &a) in sp.support.iter().enumerate() {
