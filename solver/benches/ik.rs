@@ -1,5 +1,6 @@
-//! Kinematic-check benchmark: wall time per plan over the reference plans (one core).
-//! Run with `cargo bench -p solver`. Targets: median < 0.3 s, max < 1 s. `BENCH_QP=structured`
+//! Kinematic-check benchmark: wall time per plan (one core), over the eight reference plans
+//! (the targets' set: median < 0.3 s, max < 1 s) and over those with the intent-skipping ones.
+//! Run with `cargo bench -p solver`. `BENCH_QP=structured`
 //! solves the QPs with the structured interior point instead of clarabel, for comparison;
 //! `BENCH_PLAN=text` runs only the plans whose fixture name contains `text`.
 
@@ -67,7 +68,7 @@ fn main() {
     };
     let model = robots::g1::model();
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/plans");
-    let mut times = Vec::new();
+    let (mut times, mut reference_times) = (Vec::new(), Vec::new());
     println!(
         "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8}",
         "plan", "modes", "verdict", "solves", "QPs", "time s"
@@ -103,15 +104,30 @@ fn main() {
             r.solve_time
         );
         times.push(r.solve_time);
+        // A reference plan is the scene's own file; the others skip its intent.
+        if id
+            .split('/')
+            .next()
+            .is_some_and(|scene| *file == format!("{scene}.py"))
+        {
+            reference_times.push(r.solve_time);
+        }
     }
-    times.sort_by(f64::total_cmp);
+    summary("reference plans", reference_times);
+    summary("all plans", times);
+}
+
+/// Prints the median (the mean of the middle two for an even count) and max of `times`.
+fn summary(what: &str, mut times: Vec<f64>) {
     if times.is_empty() {
         return;
     }
-    let median = times[times.len() / 2];
-    let max = times[times.len() - 1];
+    times.sort_by(f64::total_cmp);
+    let n = times.len();
+    let median = 0.5 * (times[(n - 1) / 2] + times[n / 2]);
+    let max = times[n - 1];
     println!(
-        "median {median:.2} s (target < 0.3 s: {}), max {max:.2} s (target < 1 s: {})",
+        "{what} ({n}): median {median:.2} s (target < 0.3 s: {}), max {max:.2} s (target < 1 s: {})",
         if median < 0.3 { "met" } else { "MISSED" },
         if max < 1.0 { "met" } else { "MISSED" }
     );
