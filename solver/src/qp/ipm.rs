@@ -192,7 +192,8 @@ impl Kkt {
             }
         }
         // P's diagonal, summed in P's order (one pass; a scan of P per separable variable
-        // was quadratic).
+        // was quadratic). Each sum starts where `Iterator::sum` starts (−0.0), so the values
+        // are the old per-variable sums bit for bit.
         let mut p_diag: Vec<f64> = vec![std::iter::empty::<f64>().sum(); n];
         for &(a, b, v) in pr.p {
             if a == b && candidate[a] {
