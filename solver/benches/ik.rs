@@ -2,13 +2,20 @@
 //! (the targets' set: median < 0.3 s, max < 1 s) and over those with the intent-skipping ones.
 //! Run with `cargo bench -p solver`. `BENCH_QP=structured`
 //! solves the QPs with the structured interior point instead of clarabel, for comparison;
-//! `BENCH_PLAN=text` runs only the plans whose fixture name contains `text`.
+//! `BENCH_PLAN=text` runs only the plans whose fixture name contains `text`. The `lin ms`
+//! column is one linearisation of the whole plan at its warm start (the mean of
+//! [`LIN_REPEATS`]), the part of each SQP iteration outside the QP.
 
 use std::path::PathBuf;
+use std::time::Instant;
 
 use scenes::program::{Limits, evaluate};
 use scenes::{SceneLibrary, TaskId};
-use solver::ik::{Settings, check};
+use solver::ik::problem::Problem;
+use solver::ik::{Settings, Weights, check, guess, plan as layout};
+
+/// Linearisations timed per plan.
+const LIN_REPEATS: usize = 10;
 
 /// (task, fixture) pairs: the reference plans and the intent-skipping ones.
 const PLANS: &[(&str, &str)] = &[
@@ -70,8 +77,8 @@ fn main() {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/plans");
     let (mut times, mut reference_times) = (Vec::new(), Vec::new());
     println!(
-        "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8}",
-        "plan", "modes", "verdict", "solves", "QPs", "time s"
+        "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8} {:>7}",
+        "plan", "modes", "verdict", "solves", "QPs", "time s", "lin ms"
     );
     let only = std::env::var("BENCH_PLAN").unwrap_or_default();
     for (id, file) in PLANS.iter().filter(|(_, f)| f.contains(only.as_str())) {
@@ -89,19 +96,32 @@ fn main() {
             ..Settings::default()
         };
         let r = check(&task.scene, &model, &plan, &settings);
+        let problem = Problem::new(
+            &task.scene,
+            &model,
+            layout::layout(&plan.modes),
+            Weights::default(),
+        );
+        let start = guess::warm_start(&problem, &plan);
+        let t0 = Instant::now();
+        for _ in 0..LIN_REPEATS {
+            std::hint::black_box(problem.linearize(&start));
+        }
+        let lin_ms = t0.elapsed().as_secs_f64() * 1e3 / LIN_REPEATS as f64;
         let verdict = if r.feasible {
             "feasible".to_string()
         } else {
             format!("fails@{}", r.failed_mode.unwrap_or(0))
         };
         println!(
-            "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8.2}",
+            "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8.2} {:>7.2}",
             format!("{id} {file}"),
             r.modes,
             verdict,
             r.solves,
             r.iterations,
-            r.solve_time
+            r.solve_time,
+            lin_ms
         );
         times.push(r.solve_time);
         // A reference plan is the scene's own file; the others skip its intent.

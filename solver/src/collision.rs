@@ -6,7 +6,7 @@
 
 use parry3d_f64::glamx::DMat3;
 use parry3d_f64::math::{Pose, Rotation, Vector};
-use parry3d_f64::shape::{Ball, Capsule, Cuboid, Cylinder, SharedShape};
+use parry3d_f64::shape::{Ball, Capsule, Cuboid, Cylinder, Shape, SharedShape};
 use robots::spatial::{Mat3, Se3, Vec3};
 
 /// A shape ready for queries.
@@ -16,6 +16,9 @@ pub struct Collidable {
     pub shape: SharedShape,
     /// Rotation applied before the placement (parry cylinders run along y, ours along z).
     pub local: Se3,
+    /// Radius of a sphere about the placement's origin that holds the shape: pairs farther
+    /// apart than it allows are answered without parry.
+    pub radius: f64,
 }
 
 impl Collidable {
@@ -25,6 +28,7 @@ impl Collidable {
             robots::Shape::Sphere { radius } => Collidable {
                 shape: SharedShape::new(Ball::new(radius)),
                 local: Se3::IDENTITY,
+                radius,
             },
             robots::Shape::Capsule {
                 half_length,
@@ -32,10 +36,12 @@ impl Collidable {
             } => Collidable {
                 shape: SharedShape::new(Capsule::new_z(half_length, radius)),
                 local: Se3::IDENTITY,
+                radius: half_length + radius,
             },
             robots::Shape::Cuboid { half_extents: h } => Collidable {
                 shape: SharedShape::new(Cuboid::new(Vector::new(h.x, h.y, h.z))),
                 local: Se3::IDENTITY,
+                radius: h.norm(),
             },
             robots::Shape::Cylinder {
                 half_length,
@@ -47,6 +53,7 @@ impl Collidable {
                     Mat3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0),
                     Vec3::zeros(),
                 ),
+                radius: half_length.hypot(radius),
             },
         }
     }
@@ -66,6 +73,7 @@ impl Collidable {
         Collidable {
             shape: SharedShape::new(Cuboid::new(Vector::new(half.x, half.y, half.z))),
             local: Se3::IDENTITY,
+            radius: half.norm(),
         }
     }
 }
@@ -106,6 +114,35 @@ fn v3(v: Vector) -> Vec3 {
     Vec3::new(v.x, v.y, v.z)
 }
 
+/// A lower bound on the distance between `a` at `pose_a` and `b` at `pose_b`: from one
+/// shape's centre to the other's box (or bounding sphere), less the first's bounding radius.
+fn distance_bound(a: &Collidable, pose_a: &Se3, b: &Collidable, pose_b: &Se3) -> f64 {
+    // Every point of a shape lies within its radius of its centre, so no two points of the
+    // shapes are closer than the centre's distance to the other shape less that radius.
+    let a_to_b = distance_bound_point(&pose_a.trans, b, pose_b) - a.radius;
+    let b_to_a = distance_bound_point(&pose_b.trans, a, pose_a) - b.radius;
+    a_to_b.max(b_to_a)
+}
+
+/// A lower bound on the distance from the point `p` to `b` at `pose_b`: exact to a box, to
+/// the bounding sphere for the other shapes.
+fn distance_bound_point(p: &Vec3, b: &Collidable, pose_b: &Se3) -> f64 {
+    let at = pose_b.compose(&b.local);
+    match b.shape.as_cuboid() {
+        Some(cube) => {
+            let h = cube.half_extents;
+            let local = at.rot.transpose() * (p - at.trans);
+            let out = |x: f64, half: f64| (x.abs() - half).max(0.0);
+            Vec3::new(out(local.x, h.x), out(local.y, h.y), out(local.z, h.z)).norm()
+        }
+        None => (p - at.trans).norm() - b.radius,
+    }
+}
+
+/// Pairs whose distance bound exceeds `within` by more than this are skipped: the margin
+/// keeps rounding in the bound from dropping a pair parry would report.
+const BOUND_MARGIN: f64 = 1e-9;
+
 /// Signed distance between `a` at `pose_a` and `b` at `pose_b`, when below `within`.
 pub fn proximity(
     a: &Collidable,
@@ -114,10 +151,23 @@ pub fn proximity(
     pose_b: &Se3,
     within: f64,
 ) -> Option<Proximity> {
+    if distance_bound(a, pose_a, b, pose_b) > within + BOUND_MARGIN {
+        return None;
+    }
     let pa = parry_pose(&pose_a.compose(&a.local));
+    contact(&pa, a.shape.as_ref(), b, pose_b, within)
+}
+
+/// parry's contact between `shape_a` at `pa` and `b` at `pose_b`, when below `within`.
+fn contact(
+    pa: &Pose,
+    shape_a: &dyn Shape,
+    b: &Collidable,
+    pose_b: &Se3,
+    within: f64,
+) -> Option<Proximity> {
     let pb = parry_pose(&pose_b.compose(&b.local));
-    let c = parry3d_f64::query::contact(&pa, a.shape.as_ref(), &pb, b.shape.as_ref(), within)
-        .ok()??;
+    let c = parry3d_f64::query::contact(pa, shape_a, &pb, b.shape.as_ref(), within).ok()??;
     Some(Proximity {
         distance: c.dist,
         point_a: v3(c.point1),
@@ -130,12 +180,13 @@ pub fn proximity(
 /// `point_a` is `p`; the normal points from `p` towards `b` (from `b`'s surface out through
 /// `p` when `p` is inside), so moving `p` along `-normal` increases the distance.
 pub fn point_proximity(p: &Vec3, b: &Collidable, pose_b: &Se3, within: f64) -> Option<Proximity> {
-    let point = Collidable {
-        shape: SharedShape::new(Ball::new(0.0)),
-        local: Se3::IDENTITY,
-    };
-    proximity(&point, &Se3::new(Mat3::identity(), *p), b, pose_b, within)
-        .map(|c| Proximity { point_a: *p, ..c })
+    // A ball of radius zero, on the stack: a corner query per box face in every linearisation.
+    let point = Ball::new(0.0);
+    let at = Se3::new(Mat3::identity(), *p);
+    if distance_bound_point(p, b, pose_b) > within + BOUND_MARGIN {
+        return None;
+    }
+    contact(&parry_pose(&at), &point, b, pose_b, within).map(|c| Proximity { point_a: *p, ..c })
 }
 
 #[cfg(test)]
@@ -196,6 +247,90 @@ mod tests {
             Collidable::from_robot(&robots::Shape::Sphere { radius: 0.1 })
                 .corners(&on)
                 .is_none()
+        );
+    }
+
+    /// The distance bound only skips pairs parry would not report: over seeded random poses
+    /// of every shape against every other, the culled query answers exactly as parry does,
+    /// and the bound never exceeds a distance parry reports.
+    #[test]
+    fn the_distance_bound_skips_only_pairs_parry_would_not_report() {
+        let shapes = [
+            Collidable::from_robot(&robots::Shape::Sphere { radius: 0.05 }),
+            Collidable::from_robot(&robots::Shape::Capsule {
+                half_length: 0.12,
+                radius: 0.04,
+            }),
+            Collidable::from_robot(&robots::Shape::Cuboid {
+                half_extents: Vec3::new(0.1, 0.04, 0.02),
+            }),
+            Collidable::from_robot(&robots::Shape::Cylinder {
+                half_length: 0.08,
+                radius: 0.03,
+            }),
+            // A table top: long and thin, where a bounding sphere alone would skip nothing.
+            Collidable::cuboid(Vec3::new(0.6, 0.4, 0.02)),
+        ];
+        let mut seed = 7u64;
+        let mut uniform = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let within = 0.08;
+        let (mut skipped, mut reported) = (0, 0);
+        for _ in 0..400 {
+            let mut pose = || {
+                let axis = Vec3::new(uniform() - 0.5, uniform() - 0.5, uniform() - 0.5);
+                let axis = axis / axis.norm().max(1e-9);
+                let rot = robots::spatial::axis_angle(&axis, 6.3 * uniform());
+                let at = Vec3::new(uniform() - 0.5, uniform() - 0.5, uniform() - 0.5) * 1.2;
+                Se3::new(rot, at)
+            };
+            let (pose_a, pose_b) = (pose(), pose());
+            for a in &shapes {
+                for b in &shapes {
+                    let pa = parry_pose(&pose_a.compose(&a.local));
+                    let exact = contact(&pa, a.shape.as_ref(), b, &pose_b, within);
+                    let culled = proximity(a, &pose_a, b, &pose_b, within);
+                    assert_eq!(
+                        exact.map(|c| (c.distance, c.point_a, c.point_b)),
+                        culled.map(|c| (c.distance, c.point_a, c.point_b))
+                    );
+                    let bound = distance_bound(a, &pose_a, b, &pose_b);
+                    if bound > within + BOUND_MARGIN {
+                        skipped += 1;
+                    }
+                    if let Some(c) = exact {
+                        reported += 1;
+                        assert!(
+                            bound <= c.distance.max(0.0) + 1e-12,
+                            "{bound} > {}",
+                            c.distance
+                        );
+                    }
+                    // The same for a point (a box corner) against the shape.
+                    let p = pose_a.trans;
+                    let exact = contact(
+                        &parry_pose(&Se3::new(Mat3::identity(), p)),
+                        &Ball::new(0.0),
+                        b,
+                        &pose_b,
+                        within,
+                    );
+                    assert_eq!(
+                        exact.map(|c| c.distance),
+                        point_proximity(&p, b, &pose_b, within).map(|c| c.distance)
+                    );
+                }
+            }
+        }
+        // Both branches ran: the test would pass vacuously if the bound skipped nothing or
+        // everything.
+        assert!(
+            skipped > 2000 && reported > 500,
+            "skipped {skipped}, reported {reported}"
         );
     }
 
