@@ -4,7 +4,9 @@
 //! solves the QPs with the structured interior point instead of clarabel, for comparison;
 //! `BENCH_PLAN=text` runs only the plans whose fixture name contains `text`. The `lin ms`
 //! column is one linearisation of the whole plan at its warm start (the mean of
-//! [`LIN_REPEATS`]), the part of each SQP iteration outside the QP.
+//! [`LIN_REPEATS`]), the part of each SQP iteration outside the QP. `BENCH_REPEAT=n` checks
+//! each plan n times and reports the fastest (the check is deterministic; the machine's
+//! speed is not).
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -95,7 +97,15 @@ fn main() {
             active_set: std::env::var("BENCH_QP").is_ok_and(|v| v == "active"),
             ..Settings::default()
         };
-        let r = check(&task.scene, &model, &plan, &settings);
+        let repeats: usize = std::env::var("BENCH_REPEAT")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(1);
+        let mut r = check(&task.scene, &model, &plan, &settings);
+        for _ in 1..repeats {
+            let again = check(&task.scene, &model, &plan, &settings);
+            r.solve_time = r.solve_time.min(again.solve_time);
+        }
         let problem = Problem::new(
             &task.scene,
             &model,
