@@ -180,13 +180,12 @@ fn contact(
 /// `point_a` is `p`; the normal points from `p` towards `b` (from `b`'s surface out through
 /// `p` when `p` is inside), so moving `p` along `-normal` increases the distance.
 pub fn point_proximity(p: &Vec3, b: &Collidable, pose_b: &Se3, within: f64) -> Option<Proximity> {
-    // A ball of radius zero, on the stack: a corner query per box face in every linearisation.
-    let point = Ball::new(0.0);
-    let at = Se3::new(Mat3::identity(), *p);
     if distance_bound_point(p, b, pose_b) > within + BOUND_MARGIN {
         return None;
     }
-    contact(&parry_pose(&at), &point, b, pose_b, within).map(|c| Proximity { point_a: *p, ..c })
+    // A ball of radius zero, on the stack: a corner query per box face in every linearisation.
+    let at = parry_pose(&Se3::new(Mat3::identity(), *p));
+    contact(&at, &Ball::new(0.0), b, pose_b, within).map(|c| Proximity { point_a: *p, ..c })
 }
 
 #[cfg(test)]
@@ -310,20 +309,17 @@ mod tests {
                             c.distance
                         );
                     }
-                    // The same for a point (a box corner) against the shape.
-                    let p = pose_a.trans;
-                    let exact = contact(
-                        &parry_pose(&Se3::new(Mat3::identity(), p)),
-                        &Ball::new(0.0),
-                        b,
-                        &pose_b,
-                        within,
-                    );
-                    assert_eq!(
-                        exact.map(|c| c.distance),
-                        point_proximity(&p, b, &pose_b, within).map(|c| c.distance)
-                    );
                 }
+            }
+            // The same for a point (a box corner) against each shape.
+            let p = pose_a.trans;
+            let at = parry_pose(&Se3::new(Mat3::identity(), p));
+            for b in &shapes {
+                let exact = contact(&at, &Ball::new(0.0), b, &pose_b, within);
+                assert_eq!(
+                    exact.map(|c| c.distance),
+                    point_proximity(&p, b, &pose_b, within).map(|c| c.distance)
+                );
             }
         }
         // Both branches ran: the test would pass vacuously if the bound skipped nothing or
