@@ -6,7 +6,8 @@
 //! column is one linearisation of the whole plan at its warm start (the mean of
 //! [`LIN_REPEATS`]), the part of each SQP iteration outside the QP. `BENCH_REPEAT=n` checks
 //! each plan n times and reports the fastest (the check is deterministic; the machine's
-//! speed is not).
+//! speed is not). The `factors` column counts the KKT factorisations of all the check's QPs
+//! (interior-point iterations): the work, as reproducible as the verdict.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -79,8 +80,8 @@ fn main() {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/plans");
     let (mut times, mut reference_times) = (Vec::new(), Vec::new());
     println!(
-        "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8} {:>7}",
-        "plan", "modes", "verdict", "solves", "QPs", "time s", "lin ms"
+        "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8} {:>8} {:>7}",
+        "plan", "modes", "verdict", "solves", "QPs", "factors", "time s", "lin ms"
     );
     let only = std::env::var("BENCH_PLAN").unwrap_or_default();
     for (id, file) in PLANS.iter().filter(|(_, f)| f.contains(only.as_str())) {
@@ -124,40 +125,44 @@ fn main() {
             format!("fails@{}", r.failed_mode.unwrap_or(0))
         };
         println!(
-            "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8.2} {:>7.2}",
+            "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8} {:>8.2} {:>7.2}",
             format!("{id} {file}"),
             r.modes,
             verdict,
             r.solves,
             r.iterations,
+            r.factorisations,
             r.solve_time,
             lin_ms
         );
-        times.push(r.solve_time);
+        times.push((r.solve_time, r.factorisations));
         // A reference plan is the scene's own file; the others skip its intent.
         if id
             .split('/')
             .next()
             .is_some_and(|scene| *file == format!("{scene}.py"))
         {
-            reference_times.push(r.solve_time);
+            reference_times.push((r.solve_time, r.factorisations));
         }
     }
     summary("reference plans", reference_times);
     summary("all plans", times);
 }
 
-/// Prints the median (the mean of the middle two for an even count) and max of `times`.
-fn summary(what: &str, mut times: Vec<f64>) {
-    if times.is_empty() {
+/// Prints the median (the mean of the middle two for an even count) and max of the times,
+/// and the factorisations summed, of `runs` (time s, factorisations).
+fn summary(what: &str, runs: Vec<(f64, usize)>) {
+    if runs.is_empty() {
         return;
     }
+    let factors: usize = runs.iter().map(|r| r.1).sum();
+    let mut times: Vec<f64> = runs.iter().map(|r| r.0).collect();
     times.sort_by(f64::total_cmp);
     let n = times.len();
     let median = 0.5 * (times[(n - 1) / 2] + times[n / 2]);
     let max = times[n - 1];
     println!(
-        "{what} ({n}): median {median:.2} s (target < 0.3 s: {}), max {max:.2} s (target < 1 s: {})",
+        "{what} ({n}): median {median:.2} s (target < 0.3 s: {}), max {max:.2} s (target < 1 s: {}), {factors} factorisations",
         if median < 0.3 { "met" } else { "MISSED" },
         if max < 1.0 { "met" } else { "MISSED" }
     );

@@ -128,6 +128,9 @@ pub struct Info {
     pub qps: usize,
     /// Of those, the ones answered by their predicted active set ([`Settings::active_set`]).
     pub active_set_qps: usize,
+    /// KKT factorisations over all QPs (interior-point iterations and active-set tries):
+    /// the solve's work, which unlike its time does not depend on the machine.
+    pub factorisations: usize,
 }
 
 /// A solve's end: status, figures, the final state and its rows (for feedback).
@@ -284,7 +287,7 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
     let mut cost_scale = 1.0;
     let mut rescaled = false;
     let mut iterations = 0;
-    let (mut qps, mut active_set_qps) = (0, 0);
+    let (mut qps, mut active_set_qps, mut factorisations) = (0, 0, 0);
     let mut rejected = 0;
     // The violation `WINDOW` iterations ago (reset with ρ): accepted steps that only creep
     // (damping climbing to keep them acceptable) are a stall too.
@@ -320,9 +323,10 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
         if settings.optimality.is_some() {
             qp.set_tolerances(crate::qp::TIGHT);
         }
-        let (qs, sol, by_set) = qp.solve_reporting(settings.qp_iter);
+        let (qs, sol, figures) = qp.solve_reporting(settings.qp_iter);
         qps += 1;
-        active_set_qps += usize::from(by_set);
+        active_set_qps += usize::from(figures.by_active_set);
+        factorisations += figures.factorisations;
         if trace {
             eprintln!(
                 "{} iter {iterations}: rows {} vars {} qp {:.1} ms rho {rho} damping {damping:.1e} violation sum {:.4} max {:.4}{}",
@@ -400,9 +404,10 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
                         .collect();
                     let mut qp = build_qp(p, &trial, &soc, &[], rho, damping, settings);
                     qp.set_tolerances(crate::qp::TIGHT);
-                    let (cs, c, by_set) = qp.solve_reporting(settings.qp_iter);
+                    let (cs, c, figures) = qp.solve_reporting(settings.qp_iter);
                     qps += 1;
-                    active_set_qps += usize::from(by_set);
+                    active_set_qps += usize::from(figures.by_active_set);
+                    factorisations += figures.factorisations;
                     if cs == QpStatus::Solved {
                         let corrected = p.step(&trial, &c[..p.n()], 1.0);
                         let (cr, cc) = p.linearize(&corrected);
@@ -481,6 +486,7 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
         solve_time: t0.elapsed().as_secs_f64(),
         qps,
         active_set_qps,
+        factorisations,
     };
     Outcome {
         status,

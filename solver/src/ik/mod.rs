@@ -74,6 +74,8 @@ pub struct Report {
     pub phases: Vec<Vec<f64>>,
     /// QP solves over all solves.
     pub iterations: usize,
+    /// KKT factorisations over all solves' QPs ([`crate::sqp::Info::factorisations`]).
+    pub factorisations: usize,
     /// Number of prefix solves (1 when the whole plan is feasible).
     pub solves: usize,
     /// Wall time, s.
@@ -86,6 +88,7 @@ struct Attempt {
     rows: Vec<Row>,
     layout: plan::Layout,
     iterations: usize,
+    factorisations: usize,
 }
 
 fn attempt(
@@ -114,6 +117,7 @@ fn attempt(
         rows: out.rows,
         layout,
         iterations: out.info.iterations,
+        factorisations: out.info.factorisations,
     }
 }
 
@@ -199,9 +203,9 @@ pub fn check_with(
     let t0 = Instant::now();
     let k = plan.modes.len();
     let full = attempt(scene, model, plan, k, settings, None);
-    let mut iterations = full.iterations;
-    let mut solves = 1;
-    let feasible = |a: &Attempt, iterations: usize, solves: usize| Report {
+    let mut work = Work::default();
+    work.add(&full);
+    let feasible = |a: &Attempt, work: Work| Report {
         feasible: true,
         modes: k,
         prefix: k,
@@ -211,12 +215,13 @@ pub fn check_with(
         feedback: format!("The full contact sequence is kinematically feasible ({k} modes)."),
         knots: knots_out(scene, a),
         phases: a.state.phase.clone(),
-        iterations,
-        solves,
+        iterations: work.iterations,
+        factorisations: work.factorisations,
+        solves: work.solves,
         solve_time: t0.elapsed().as_secs_f64(),
     };
     if full.status == Status::Feasible {
-        return feasible(&full, iterations, solves);
+        return feasible(&full, work);
     }
     // Bisection over prefix lengths: lo feasible (0 = none known), hi infeasible. The failed
     // solve's iterate is a poor start for a probe (it traded contacts away to reduce
@@ -231,15 +236,13 @@ pub fn check_with(
             let mid = (lo + hi) / 2;
             let warm = best_feasible.as_ref().map(|b| &b.state);
             let mut a = attempt(scene, model, plan, mid, settings, warm);
-            iterations += a.iterations;
-            solves += 1;
+            work.add(&a);
             // A shorter prefix's solution knows nothing of the modes after it (a walk that
             // stayed put because nothing ahead called for going anywhere), so a probe that
             // fails from it gets the guess, which looks at the whole plan, too.
             if a.status != Status::Feasible && warm.is_some() {
                 let cold = attempt(scene, model, plan, mid, settings, None);
-                iterations += cold.iterations;
-                solves += 1;
+                work.add(&cold);
                 if cold.status == Status::Feasible {
                     a = cold;
                 }
@@ -263,15 +266,14 @@ pub fn check_with(
             break;
         }
         let a = attempt(scene, model, plan, hi, settings, Some(&b.state));
-        iterations += a.iterations;
-        solves += 1;
+        work.add(&a);
         if a.status != Status::Feasible {
             failing = a;
             break;
         }
         failing_from = None;
         if hi == k {
-            return feasible(&a, iterations, solves);
+            return feasible(&a, work);
         }
         lo = hi;
         best_feasible = Some(a);
@@ -307,9 +309,26 @@ pub fn check_with(
             .as_ref()
             .map(|a| a.state.phase.clone())
             .unwrap_or_default(),
-        iterations,
-        solves,
+        iterations: work.iterations,
+        factorisations: work.factorisations,
+        solves: work.solves,
         solve_time: t0.elapsed().as_secs_f64(),
+    }
+}
+
+/// What the check's solves cost, summed.
+#[derive(Clone, Copy, Default)]
+struct Work {
+    iterations: usize,
+    factorisations: usize,
+    solves: usize,
+}
+
+impl Work {
+    fn add(&mut self, a: &Attempt) {
+        self.iterations += a.iterations;
+        self.factorisations += a.factorisations;
+        self.solves += 1;
     }
 }
 

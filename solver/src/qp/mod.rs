@@ -22,6 +22,15 @@ pub enum QpStatus {
     Failed,
 }
 
+/// How a QP was answered, for the solver's figures.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct QpFigures {
+    /// The predicted active set gave the answer.
+    pub by_active_set: bool,
+    /// KKT factorisations: the interior point's iterations, plus the active set's tries.
+    pub factorisations: usize,
+}
+
 /// A linear row: coefficients by variable, and the right-hand side.
 pub type Linear = (Vec<(usize, f64)>, f64);
 
@@ -139,8 +148,9 @@ impl Qp {
         (status, x)
     }
 
-    /// [`Qp::solve`], also saying whether the predicted active set gave the answer.
-    pub fn solve_reporting(&self, max_iter: u32) -> (QpStatus, Vec<f64>, bool) {
+    /// [`Qp::solve`], also saying how it was answered.
+    pub fn solve_reporting(&self, max_iter: u32) -> (QpStatus, Vec<f64>, QpFigures) {
+        let mut figures = QpFigures::default();
         if self.active_set {
             let (x, attempt) = active::solve(
                 self.n,
@@ -162,19 +172,23 @@ impl Qp {
                     if x.is_some() { "verified" } else { "missed" }
                 );
             }
+            figures.factorisations = attempt.factorisations;
             if let Some(x) = x {
-                return (QpStatus::Solved, x, true);
+                figures.by_active_set = true;
+                return (QpStatus::Solved, x, figures);
             }
         }
-        let (status, x) = self.solve_interior(max_iter);
-        (status, x, false)
+        let (status, x, iterations) = self.solve_interior(max_iter);
+        figures.factorisations += iterations;
+        (status, x, figures)
     }
 
-    /// The interior point: structured for a staged QP, clarabel for any other.
-    fn solve_interior(&self, max_iter: u32) -> (QpStatus, Vec<f64>) {
+    /// The interior point: structured for a staged QP, clarabel for any other; with its
+    /// iteration count.
+    fn solve_interior(&self, max_iter: u32) -> (QpStatus, Vec<f64>, usize) {
         let stages = self.stage.iter().flatten().max().map_or(0, |s| s + 1);
         if stages >= STRUCTURED_MIN_STAGES {
-            let out = self.solve_structured(max_iter);
+            let out = self.structured(max_iter);
             if std::env::var_os("MOTIONDISCO_QP_COMPARE").is_some() {
                 let other = self.solve_clarabel(max_iter);
                 eprintln!(
@@ -187,7 +201,7 @@ impl Qp {
             }
             out
         } else {
-            self.solve_clarabel(max_iter)
+            self.clarabel(max_iter)
         }
     }
 
@@ -198,6 +212,18 @@ impl Qp {
 
     /// Solves with the structured interior point, whatever the stages.
     pub fn solve_structured(&self, max_iter: u32) -> (QpStatus, Vec<f64>) {
+        let (status, x, _) = self.structured(max_iter);
+        (status, x)
+    }
+
+    /// Solves with clarabel, ignoring the stages.
+    pub fn solve_clarabel(&self, max_iter: u32) -> (QpStatus, Vec<f64>) {
+        let (status, x, _) = self.clarabel(max_iter);
+        (status, x)
+    }
+
+    /// [`Qp::solve_structured`] with its iteration count.
+    fn structured(&self, max_iter: u32) -> (QpStatus, Vec<f64>, usize) {
         let mut stage = self.stage.clone();
         stage.resize(self.n, None);
         let problem = ipm::Problem {
@@ -209,11 +235,11 @@ impl Qp {
             stage: &stage,
         };
         let s = ipm::solve(&problem, max_iter, self.tolerances());
-        (s.status, s.x)
+        (s.status, s.x, s.iterations as usize)
     }
 
-    /// Solves with clarabel, ignoring the stages.
-    pub fn solve_clarabel(&self, max_iter: u32) -> (QpStatus, Vec<f64>) {
+    /// [`Qp::solve_clarabel`] with its iteration count.
+    fn clarabel(&self, max_iter: u32) -> (QpStatus, Vec<f64>, usize) {
         let n = self.n;
         let p = csc(n, n, self.p.iter().copied());
         let rows = self.eq.iter().chain(&self.le);
@@ -247,18 +273,22 @@ impl Qp {
             .build()
         {
             Ok(s) => s,
-            Err(_) => return (QpStatus::Failed, vec![0.0; n]),
+            Err(_) => return (QpStatus::Failed, vec![0.0; n], 0),
         };
         let mut solver = match DefaultSolver::new(&p, &self.c, &a, &b, &cones, settings) {
             Ok(s) => s,
-            Err(_) => return (QpStatus::Failed, vec![0.0; n]),
+            Err(_) => return (QpStatus::Failed, vec![0.0; n], 0),
         };
         solver.solve();
         let status = match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => QpStatus::Solved,
             _ => QpStatus::Failed,
         };
-        (status, solver.solution.x.clone())
+        (
+            status,
+            solver.solution.x.clone(),
+            solver.solution.iterations as usize,
+        )
     }
 }
 
@@ -549,8 +579,14 @@ mod tests {
             "{x:?}"
         );
         qp.set_active_set(true);
-        let (status, y, by_set) = qp.solve_reporting(50);
-        assert!(status == QpStatus::Solved && by_set, "{y:?}");
+        let (status, y, figures) = qp.solve_reporting(50);
+        assert!(status == QpStatus::Solved && figures.by_active_set, "{y:?}");
+        assert_eq!(figures.factorisations, attempt.factorisations);
+        // Without the active set, clarabel's iterations are the count.
+        qp.set_active_set(false);
+        let (status, _, figures) = qp.solve_reporting(50);
+        assert!(status == QpStatus::Solved && !figures.by_active_set);
+        assert!(figures.factorisations > 0, "{figures:?}");
         let (_, z) = qp.solve_clarabel(50);
         assert!((qp.objective(&z) - 2.5).abs() < 1e-4, "{z:?}");
         // Hard rows that contradict each other have no answer to verify.
