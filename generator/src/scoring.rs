@@ -308,6 +308,7 @@ pub fn ik_json(report: &solver::ik::Report) -> serde_json::Value {
         "cause": cause,
         "feedback": report.feedback,
         "iterations": report.iterations,
+        "factorisations": report.factorisations,
         "solves": report.solves,
         "knots": report.knots.len(),
     })
