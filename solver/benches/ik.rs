@@ -7,7 +7,7 @@
 //! [`LIN_REPEATS`]), the part of each SQP iteration outside the QP. `BENCH_REPEAT=n` checks
 //! each plan n times and reports the fastest (the check is deterministic; the machine's
 //! speed is not). The `factors` column counts the KKT factorisations of all the check's QPs
-//! (interior-point iterations): the work, as reproducible as the verdict.
+//! (each interior point's start and iterations): the work, as reproducible as the verdict.
 
 use std::path::PathBuf;
 use std::time::Instant;

@@ -27,7 +27,8 @@ pub enum QpStatus {
 pub struct QpFigures {
     /// The predicted active set gave the answer.
     pub by_active_set: bool,
-    /// KKT factorisations: the interior point's iterations, plus the active set's tries.
+    /// KKT factorisations: the interior point's (one for its start, one per iteration), plus
+    /// the active set's tries.
     pub factorisations: usize,
 }
 
@@ -178,13 +179,13 @@ impl Qp {
                 return (QpStatus::Solved, x, figures);
             }
         }
-        let (status, x, iterations) = self.solve_interior(max_iter);
-        figures.factorisations += iterations;
+        let (status, x, factorisations) = self.solve_interior(max_iter);
+        figures.factorisations += factorisations;
         (status, x, figures)
     }
 
     /// The interior point: structured for a staged QP, clarabel for any other; with its
-    /// iteration count.
+    /// factorisations.
     fn solve_interior(&self, max_iter: u32) -> (QpStatus, Vec<f64>, usize) {
         let stages = self.stage.iter().flatten().max().map_or(0, |s| s + 1);
         if stages >= STRUCTURED_MIN_STAGES {
@@ -222,7 +223,7 @@ impl Qp {
         (status, x)
     }
 
-    /// [`Qp::solve_structured`] with its iteration count.
+    /// [`Qp::solve_structured`] with its factorisations: the start's and one per iteration.
     fn structured(&self, max_iter: u32) -> (QpStatus, Vec<f64>, usize) {
         let mut stage = self.stage.clone();
         stage.resize(self.n, None);
@@ -235,10 +236,11 @@ impl Qp {
             stage: &stage,
         };
         let s = ipm::solve(&problem, max_iter, self.tolerances());
-        (s.status, s.x, s.iterations as usize)
+        (s.status, s.x, s.iterations as usize + 1)
     }
 
-    /// [`Qp::solve_clarabel`] with its iteration count.
+    /// [`Qp::solve_clarabel`] with its factorisations: the start's (clarabel's default start
+    /// solves a KKT system) and one per iteration.
     fn clarabel(&self, max_iter: u32) -> (QpStatus, Vec<f64>, usize) {
         let n = self.n;
         let p = csc(n, n, self.p.iter().copied());
@@ -287,7 +289,7 @@ impl Qp {
         (
             status,
             solver.solution.x.clone(),
-            solver.solution.iterations as usize,
+            solver.solution.iterations as usize + 1,
         )
     }
 }
@@ -582,11 +584,11 @@ mod tests {
         let (status, y, figures) = qp.solve_reporting(50);
         assert!(status == QpStatus::Solved && figures.by_active_set, "{y:?}");
         assert_eq!(figures.factorisations, attempt.factorisations);
-        // Without the active set, clarabel's iterations are the count.
+        // Without the active set, clarabel's start and iterations are the count.
         qp.set_active_set(false);
         let (status, _, figures) = qp.solve_reporting(50);
         assert!(status == QpStatus::Solved && !figures.by_active_set);
-        assert!(figures.factorisations > 0, "{figures:?}");
+        assert!(figures.factorisations > 1, "{figures:?}");
         let (_, z) = qp.solve_clarabel(50);
         assert!((qp.objective(&z) - 2.5).abs() < 1e-4, "{z:?}");
         // Hard rows that contradict each other have no answer to verify.
