@@ -128,8 +128,9 @@ pub struct Info {
     pub qps: usize,
     /// Of those, the ones answered by their predicted active set ([`Settings::active_set`]).
     pub active_set_qps: usize,
-    /// KKT factorisations over all QPs (interior-point iterations and active-set tries):
-    /// the solve's work, which unlike its time does not depend on the machine.
+    /// KKT factorisations over all QPs (each interior point's start and iterations, and the
+    /// active set's tries): the solve's work, which unlike its time does not depend on the
+    /// machine.
     pub factorisations: usize,
 }
 

@@ -44,7 +44,8 @@ fn reference_plan_is_kinematically_feasible() {
     );
     assert!(ik["failed_mode"].is_null() && ik["cause"].is_null());
     assert_eq!(ik["knots"], 33);
-    // Every QP factors its KKT matrix at least once per interior-point iteration.
+    // Each QP factors its KKT matrix for its start and once per iteration: more often than
+    // there are QPs.
     let (qps, factors) = (ik["iterations"].as_u64(), ik["factorisations"].as_u64());
     assert!(
         matches!((qps, factors), (Some(q), Some(f)) if q > 0 && f > q),
