@@ -34,6 +34,11 @@ pub trait Nlp {
     fn hard(&self, _row: &Row) -> bool {
         false
     }
+    /// Inequality rows with more slack than this are left out of the QP: a damped step of
+    /// the whole plan cannot reach them, and leaving them out keeps its QPs small.
+    fn inactive(&self) -> f64 {
+        INACTIVE
+    }
     /// Hard bounds on the step at `state` (joint limits, duration bounds), as QP rows.
     fn bounds(&self, state: &Self::State, qp: &mut Qp);
     /// The time stage (knot) variable `i` belongs to, `None` for one that spans many (a
@@ -84,6 +89,15 @@ pub struct Settings {
     /// and the TO: their QPs' sets rarely verify (36 of 1,353 over the check's bench plans,
     /// none of the first TO step's 25), and each miss costs four factorisations.
     pub active_set: bool,
+    /// `Some(r)`: an adaptive ℓ∞ trust region on the step, at most `r`, halved toward the
+    /// step taken on each rejection and doubled on each full step accepted. The exact
+    /// penalty's step is not bounded by its damping (ρ·|∇c| outweighs it), so a problem whose
+    /// QP holds every row ([`Nlp::inactive`]) needs one to keep its steps where the
+    /// linearisation holds. Off for the whole-plan check and the TO.
+    pub trust: Option<f64>,
+    /// Iterations over which the violation, summed and largest, must fall by a tenth or the
+    /// solve counts as stalled (ρ then grows, or the solve ends at `rho_max`).
+    pub progress_window: usize,
 }
 
 impl Default for Settings {
@@ -98,6 +112,8 @@ impl Default for Settings {
             structured: false,
             optimality: None,
             active_set: false,
+            trust: None,
+            progress_window: WINDOW,
         }
     }
 }
@@ -155,6 +171,9 @@ const WINDOW: usize = 10;
 
 /// Relative fall of the violation expected over `WINDOW` iterations.
 const PROGRESS: f64 = 0.1;
+
+/// The trust region's smallest radius ([`Settings::trust`]).
+const MIN_RADIUS: f64 = 1e-4;
 
 /// Inequality rows with more slack than this (m) are left out of the QP.
 const INACTIVE: f64 = 0.05;
@@ -216,6 +235,7 @@ fn model_merit<P: Nlp>(p: &P, rows: &[Row], costs: &[Square], rho: f64, d: &[f64
     c + rho * v
 }
 
+#[allow(clippy::too_many_arguments)]
 fn build_qp<P: Nlp>(
     p: &P,
     state: &P::State,
@@ -223,6 +243,7 @@ fn build_qp<P: Nlp>(
     costs: &[Square],
     rho: f64,
     damping: f64,
+    radius: Option<f64>,
     settings: &Settings,
 ) -> Qp {
     let n = p.n();
@@ -250,7 +271,7 @@ fn build_qp<P: Nlp>(
             }
             continue;
         }
-        if !r.eq && r.value > INACTIVE {
+        if !r.eq && r.value > p.inactive() {
             continue;
         }
         let t = qp.add_var();
@@ -275,6 +296,12 @@ fn build_qp<P: Nlp>(
         }
     }
     p.bounds(state, &mut qp);
+    if let Some(r) = radius {
+        for i in 0..n {
+            qp.add_le(vec![(i, 1.0)], r);
+            qp.add_le(vec![(i, -1.0)], r);
+        }
+    }
     qp.set_active_set(settings.active_set);
     qp
 }
@@ -290,13 +317,18 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
     let mut iterations = 0;
     let (mut qps, mut active_set_qps, mut factorisations) = (0, 0, 0);
     let mut rejected = 0;
+    let mut radius = settings.trust;
     // The violation `WINDOW` iterations ago (reset with ρ): accepted steps that only creep
     // (damping climbing to keep them acceptable) are a stall too.
     let mut window = (0, violation(p, &rows), max_violation(&rows));
     // MOTIONDISCO_IK_TRACE=1 prints one line per iteration on stderr (for tuning).
     let trace = crate::ik::tracing();
     let mut status = Status::IterationLimit;
-    while iterations < settings.max_iter {
+    // A feasibility check from a feasible start is done before its first QP.
+    if settings.optimality.is_none() && max_violation(&rows) <= settings.tol {
+        status = Status::Feasible;
+    }
+    while status == Status::IterationLimit && iterations < settings.max_iter {
         iterations += 1;
         // A minimisation near feasibility rescales the cost to order one: ρ then compares
         // with multipliers of that order, where a cost of order 1e-4 against ρ = 50 had the
@@ -320,7 +352,16 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
         let merit = merit_of(&rows, &costs);
         let model_costs: &[Square] = if restoring { &[] } else { &costs };
         let tq = Instant::now();
-        let mut qp = build_qp(p, &state, &rows, model_costs, rho, damping, settings);
+        let mut qp = build_qp(
+            p,
+            &state,
+            &rows,
+            model_costs,
+            rho,
+            damping,
+            radius,
+            settings,
+        );
         if settings.optimality.is_some() {
             qp.set_tolerances(crate::qp::TIGHT);
         }
@@ -366,6 +407,8 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
         // Backtrack along the QP step before damping harder: a linearisation costs a few
         // milliseconds, a QP tens.
         let mut accepted = false;
+        // The fraction of the step taken, when accepted.
+        let mut taken = 1.0;
         if predicted > 0.0 {
             for alpha in [1.0, 0.5, 0.25] {
                 let trial = p.step(&state, d, alpha);
@@ -389,6 +432,7 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
                     };
                     state = trial;
                     accepted = true;
+                    taken = alpha;
                     break;
                 }
                 // A minimisation's full step along curved constraints leaves them violated to
@@ -403,7 +447,7 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
                             ..r.clone()
                         })
                         .collect();
-                    let mut qp = build_qp(p, &trial, &soc, &[], rho, damping, settings);
+                    let mut qp = build_qp(p, &trial, &soc, &[], rho, damping, radius, settings);
                     qp.set_tolerances(crate::qp::TIGHT);
                     let (cs, c, figures) = qp.solve_reporting(settings.qp_iter);
                     qps += 1;
@@ -426,6 +470,13 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
                     }
                 }
             }
+        }
+        if let (Some(max), Some(r)) = (settings.trust, radius.as_mut()) {
+            *r = match (accepted, taken == 1.0) {
+                (true, true) => (2.0 * *r).min(max),
+                (true, false) => (taken * step_norm).max(MIN_RADIUS),
+                (false, _) => (0.5 * step_norm).max(MIN_RADIUS),
+            };
         }
         if accepted {
             rejected = 0;
@@ -455,7 +506,7 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
             _ => step_norm < 1e-5 || predicted.abs() < 1e-7 * (1.0 + merit),
         };
         let mut creeping = false;
-        if iterations - window.0 >= WINDOW && !minimising {
+        if iterations - window.0 >= settings.progress_window && !minimising {
             let (sum, max) = (violation(p, &rows), max_violation(&rows));
             creeping = sum > (1.0 - PROGRESS) * window.1 || max > (1.0 - PROGRESS) * window.2;
             window = (iterations, sum, max);
@@ -476,6 +527,7 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
             }
             rho = (rho * 10.0).min(settings.rho_max);
             damping = settings.damping;
+            radius = settings.trust;
         }
     }
     if status == Status::IterationLimit && max_violation(&rows) <= settings.tol {
@@ -654,13 +706,75 @@ mod tests {
             let p = Bowl { scale };
             let state = vec![0.0, 0.0];
             let (rows, costs) = p.linearize(&state);
-            let qp = build_qp(&p, &state, &rows, &costs, 1.0, mu, &Settings::default());
+            let qp = build_qp(
+                &p,
+                &state,
+                &rows,
+                &costs,
+                1.0,
+                mu,
+                None,
+                &Settings::default(),
+            );
             let (status, d) = qp.solve(60);
             assert_eq!(status, QpStatus::Solved);
             let expect = |s: f64| 1.0 / (1.0 + 0.5 * mu * s);
             assert!((d[0] - expect(1.0)).abs() < 1e-6, "{d:?}");
             assert!((d[1] - expect(scale)).abs() < 1e-6, "scale {scale}: {d:?}");
         }
+    }
+
+    /// With a trust region each component of the QP's step stays within its radius, where
+    /// the damped step alone goes most of the way to the minimum.
+    #[test]
+    fn the_trust_region_bounds_every_component_of_the_step() {
+        let p = Bowl { scale: 1.0 };
+        let state = vec![0.0, 0.0];
+        let (rows, costs) = p.linearize(&state);
+        let settings = Settings::default();
+        let free = build_qp(&p, &state, &rows, &costs, 1.0, 1e-2, None, &settings);
+        let bounded = build_qp(&p, &state, &rows, &costs, 1.0, 1e-2, Some(0.1), &settings);
+        let (_, d) = free.solve(60);
+        assert!(d.iter().all(|x| *x > 0.9), "{d:?}");
+        let (status, d) = bounded.solve(60);
+        assert_eq!(status, QpStatus::Solved);
+        assert!(d.iter().all(|x| (*x - 0.1).abs() < 1e-4), "{d:?}");
+    }
+
+    /// From far off the circle, a solve whose steps the trust region bounds still reaches
+    /// it, in more steps than the unbounded solve: 2.04 m at most 0.5 a component a step.
+    #[test]
+    fn a_trust_region_solve_reaches_the_constraint_in_bounded_steps() {
+        let p = Circle { k: 1.0 };
+        let start = vec![3.0, 0.5];
+        let free = solve(&p, start.clone(), &Settings::default());
+        let settings = Settings {
+            trust: Some(0.5),
+            ..Settings::default()
+        };
+        let out = solve(&p, start, &settings);
+        assert_eq!(
+            (free.status, out.status),
+            (Status::Feasible, Status::Feasible)
+        );
+        let r = out.state[0].hypot(out.state[1]);
+        assert!((r - 1.0).abs() <= settings.tol, "radius {r}");
+        assert!(
+            out.info.iterations >= 3 && out.info.iterations > free.info.iterations,
+            "{} QPs bounded, {} free",
+            out.info.iterations,
+            free.info.iterations
+        );
+    }
+
+    /// A feasibility check that starts feasible stops before its first QP, where it is.
+    #[test]
+    fn a_feasible_start_takes_no_qp() {
+        let p = Circle { k: 1.0 };
+        let out = solve(&p, vec![0.6, 0.8], &Settings::default());
+        assert_eq!(out.status, Status::Feasible);
+        assert_eq!((out.info.iterations, out.info.factorisations), (0, 0));
+        assert_eq!(out.state, vec![0.6, 0.8]);
     }
 
     #[test]

@@ -5,6 +5,7 @@
 pub mod guess;
 pub mod plan;
 pub mod problem;
+pub mod sequential;
 pub mod solve;
 
 use std::time::Instant;
@@ -202,9 +203,22 @@ pub fn check_with(
     let settings = (settings, weights);
     let t0 = Instant::now();
     let k = plan.modes.len();
-    let full = attempt(scene, model, plan, k, settings, None);
     let mut work = Work::default();
-    work.add(&full);
+    // The balanced check is the TO's start, whose figures were measured from the whole-plan
+    // solve's knots: it keeps that solve.
+    let found = weights
+        .balance
+        .is_none()
+        .then(|| sequential_attempt(scene, model, plan, settings, &mut work))
+        .flatten();
+    let full = match found {
+        Some(a) => a,
+        None => {
+            let full = attempt(scene, model, plan, k, settings, None);
+            work.add(&full);
+            full
+        }
+    };
     let feasible = |a: &Attempt, work: Work| Report {
         feasible: true,
         modes: k,
@@ -314,6 +328,52 @@ pub fn check_with(
         solves: work.solves,
         solve_time: t0.elapsed().as_secs_f64(),
     }
+}
+
+/// The whole plan by the sequential pass ([`sequential::pass`]) from the guess, when the
+/// pass meets every knot; its work is added to `work` either way.
+fn sequential_attempt(
+    scene: &Scene,
+    model: &Model,
+    plan: &ContactPlan,
+    (settings, weights): (&Settings, &Weights),
+    work: &mut Work,
+) -> Option<Attempt> {
+    let layout = plan::layout(&plan.modes);
+    let problem = Problem::new(scene, model, layout.clone(), weights.clone());
+    let pass = sequential::pass(&problem, guess::warm_start(&problem, plan), settings);
+    work.iterations += pass.iterations;
+    work.factorisations += pass.factorisations;
+    work.solves += 1;
+    if tracing() {
+        eprintln!(
+            "sequential pass: {} windows, {} QPs, failed at knot {:?}",
+            pass.windows, pass.iterations, pass.failed
+        );
+    }
+    if pass.failed.is_some() {
+        return None;
+    }
+    // The pass met each knot's rows as it went; the whole problem's rows at its end decide.
+    let (rows, _) = problem.linearize(&pass.state);
+    let met = rows.iter().all(|r| r.violation() <= settings.tol);
+    if tracing() {
+        for r in rows.iter().filter(|r| r.violation() > settings.tol) {
+            eprintln!(
+                "  after the pass, violated by {:.4}: {:?}",
+                r.violation(),
+                r.label
+            );
+        }
+    }
+    met.then_some(Attempt {
+        status: Status::Feasible,
+        state: pass.state,
+        rows,
+        layout,
+        iterations: 0,
+        factorisations: 0,
+    })
 }
 
 /// What the check's solves cost, summed.

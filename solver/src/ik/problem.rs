@@ -300,6 +300,12 @@ pub struct Problem<'a> {
     start_soles: Vec<Option<Se3>>,
 }
 
+/// Kinematics workspace for linearising knots one at a time ([`Problem::workspace`]).
+pub struct Workspace {
+    kin: KnotKin,
+    com: robots::CenterOfMass,
+}
+
 /// Per-knot kinematics workspace.
 struct KnotKin {
     data: Data,
@@ -460,33 +466,84 @@ impl<'a> Problem<'a> {
         }
     }
 
+    /// A kinematics workspace for linearising knots.
+    pub fn workspace(&self) -> Workspace {
+        Workspace {
+            kin: KnotKin {
+                data: Data::new(self.model),
+                jac: Jacobians::new(self.model),
+                j6: Matrix6xX::zeros(self.model.nv),
+                j3a: Matrix3xX::zeros(self.model.nv),
+                j3b: Matrix3xX::zeros(self.model.nv),
+            },
+            com: robots::CenterOfMass::new(self.model),
+        }
+    }
+
     /// Constraint rows and cost terms at `state`.
     pub fn linearize(&self, state: &State) -> (Vec<Row>, Vec<Square>) {
         let mut rows = Vec::new();
         let mut costs = Vec::new();
-        let mut kin = KnotKin {
-            data: Data::new(self.model),
-            jac: Jacobians::new(self.model),
-            j6: Matrix6xX::zeros(self.model.nv),
-            j3a: Matrix3xX::zeros(self.model.nv),
-            j3b: Matrix3xX::zeros(self.model.nv),
-        };
-        let mut com = robots::CenterOfMass::new(self.model);
+        let mut ws = self.workspace();
         for k in 0..self.vars.knots {
-            robots::forward_kinematics(self.model, &mut kin.data, &state.q[k]);
-            robots::compute_joint_jacobians(self.model, &kin.data, &mut kin.jac);
-            self.contact_rows(state, k, &mut kin, &mut rows);
-            self.object_rows(state, k, &mut rows);
-            self.collision_rows(state, k, &mut kin, &mut rows);
-            self.balance_rows(k, &mut kin, &mut com, &mut rows);
-            if k > 0 {
-                self.sweep_rows(state, k, &mut rows);
+            self.knot_terms(state, k, &mut ws, &mut rows, &mut costs);
+            if k + 1 < self.vars.knots {
+                self.smooth_costs(state, k, &mut costs);
             }
-            self.knot_costs(state, k, &kin, &mut costs);
         }
         self.start_rows(state, &mut rows);
-        self.phase_rows(state, &mut rows);
+        self.phase_rows(state, None, &mut rows);
         (rows, costs)
+    }
+
+    /// The rows and costs that involve the variables of knots `a..=b` or of the phases that
+    /// start there, the other knots counted fixed where they meet them (the smoothness
+    /// toward knots `a-1` and `b+1`; the objects' sweep into `b+1` is that knot's): what a solve of those
+    /// knots alone, the rest fixed, minimises and must meet. Column indices are the whole
+    /// problem's.
+    pub fn linearize_window(
+        &self,
+        state: &State,
+        a: usize,
+        b: usize,
+        ws: &mut Workspace,
+    ) -> (Vec<Row>, Vec<Square>) {
+        let mut rows = Vec::new();
+        let mut costs = Vec::new();
+        for k in a..=b {
+            self.knot_terms(state, k, ws, &mut rows, &mut costs);
+        }
+        for k in a.saturating_sub(1)..(b + 1).min(self.vars.knots - 1) {
+            self.smooth_costs(state, k, &mut costs);
+        }
+        if a == 0 {
+            self.start_rows(state, &mut rows);
+        }
+        self.phase_rows(state, Some(a..=b), &mut rows);
+        (rows, costs)
+    }
+
+    /// Knot `k`'s own rows (contacts, objects, collisions, balance, the objects' sweep
+    /// from knot `k-1`) and its posture costs.
+    fn knot_terms(
+        &self,
+        state: &State,
+        k: usize,
+        ws: &mut Workspace,
+        rows: &mut Vec<Row>,
+        costs: &mut Vec<Square>,
+    ) {
+        let Workspace { kin, com } = ws;
+        robots::forward_kinematics(self.model, &mut kin.data, &state.q[k]);
+        robots::compute_joint_jacobians(self.model, &kin.data, &mut kin.jac);
+        self.contact_rows(state, k, kin, rows);
+        self.object_rows(state, k, rows);
+        self.collision_rows(state, k, kin, rows);
+        self.balance_rows(k, kin, com, rows);
+        if k > 0 {
+            self.sweep_rows(state, k, rows);
+        }
+        self.posture_costs(state, k, kin, costs);
     }
 
     fn contact_rows(&self, state: &State, k: usize, kin: &mut KnotKin, rows: &mut Vec<Row>) {
@@ -1044,7 +1101,8 @@ impl<'a> Problem<'a> {
         jac.push((self.vars.object(k, s, 3), sign * n.dot(&d)));
     }
 
-    fn knot_costs(&self, state: &State, k: usize, kin: &KnotKin, costs: &mut Vec<Square>) {
+    /// Posture toward the nominal joints and an upright pelvis at knot `k`.
+    fn posture_costs(&self, state: &State, k: usize, kin: &KnotKin, costs: &mut Vec<Square>) {
         let w = &self.weights;
         let m = self.model;
         let q = &state.q[k];
@@ -1073,7 +1131,13 @@ impl<'a> Problem<'a> {
                 weight: w.upright,
             });
         }
-        if k + 1 < self.vars.knots {
+    }
+
+    /// Smoothness between knots `k` and `k+1`.
+    fn smooth_costs(&self, state: &State, k: usize, costs: &mut Vec<Square>) {
+        let w = &self.weights;
+        let m = self.model;
+        {
             let mut diff = vec![0.0; m.nv];
             robots::config::difference(m, &state.q[k], &state.q[k + 1], &mut diff);
             // Base position in world axes (exact first order: dp = R dv); the rotation and the
@@ -1237,10 +1301,19 @@ impl<'a> Problem<'a> {
         Some((p, face))
     }
 
-    /// Rows on phase variables alone: on the face plane and inside the face.
-    fn phase_rows(&self, state: &State, rows: &mut Vec<Row>) {
+    /// Rows on phase variables alone: on the face plane and inside the face; with
+    /// `first` only those of the phases that start at those knots.
+    fn phase_rows(
+        &self,
+        state: &State,
+        first: Option<std::ops::RangeInclusive<usize>>,
+        rows: &mut Vec<Row>,
+    ) {
         let margin = self.weights.inside_margin;
         for (p, ph) in self.layout.phases.iter().enumerate() {
+            if first.as_ref().is_some_and(|r| !r.contains(&ph.knots[0])) {
+                continue;
+            }
             let Some(env_id) = ph.value.env_id() else {
                 continue;
             };
@@ -1337,10 +1410,24 @@ impl<'a> Problem<'a> {
 
     /// Applies a step: robot tangents through `integrate`, the rest additively.
     pub fn step(&self, state: &State, delta: &[f64], scale: f64) -> State {
+        let phases: Vec<usize> = (0..state.phase.len()).collect();
+        self.step_window(state, (0, self.vars.knots - 1), &phases, delta, scale)
+    }
+
+    /// [`Problem::step`] on the variables of knots `a..=b` and phases `phases` alone;
+    /// `delta` is over the whole problem's variables.
+    pub fn step_window(
+        &self,
+        state: &State,
+        (a, b): (usize, usize),
+        phases: &[usize],
+        delta: &[f64],
+        scale: f64,
+    ) -> State {
         let mut next = state.clone();
         let nv = self.model.nv;
         let mut v = vec![0.0; nv];
-        for k in 0..self.vars.knots {
+        for k in a..=b {
             for (j, vj) in v.iter_mut().enumerate() {
                 *vj = scale * delta[self.vars.robot(k, j)];
             }
@@ -1355,8 +1442,8 @@ impl<'a> Problem<'a> {
                 }
             }
         }
-        for (p, x) in next.phase.iter_mut().enumerate() {
-            for (d, xd) in x.iter_mut().enumerate() {
+        for &p in phases {
+            for (d, xd) in next.phase[p].iter_mut().enumerate() {
                 *xd += scale * delta[self.vars.phase(p, d)];
             }
         }
