@@ -42,20 +42,36 @@ fn check_program(task: &str, program: &str, file: &std::path::Path) -> Value {
     serde_json::from_slice(&out.stdout).expect("one JSON object")
 }
 
+/// The long carry's root with its carry cut to two steps fails where the box is set down;
+/// the diff its feedback drives adds one step or two, and one is enough. (The kinematic check
+/// has no step length: three steps cover the 3 m carry, the robot leaning into the last.)
 #[test]
-fn one_feedback_driven_mutation_repairs_the_box_stacking_plan() {
+fn one_feedback_driven_mutation_repairs_a_carry_cut_short() {
     let b = Builtin::new(SceneLibrary::builtin().expect("scenes"));
-    repaired_in_one(&b, "box_stacking/default/stack_three");
+    repaired_in_one(
+        &b,
+        "long_distance_pick_place/default/box_on_far_table",
+        6,
+        2,
+    );
 }
 
-/// The root of `task` is infeasible one step short; of the diffs its feedback drives (one
-/// step more, or a whole left-right cycle, by the seed), the one-step child is feasible.
-fn repaired_in_one(b: &Builtin, task: &str) {
+/// The root of `task` with the walk at `line` (1-based) cut to `steps` is infeasible; of the
+/// diffs its feedback drives (one step more, or a whole left-right cycle, by the seed), the
+/// one-step child is feasible and the two-step child gets further than the parent.
+fn repaired_in_one(b: &Builtin, task: &str, line: usize, steps: u32) {
     let scene = task.split('/').next().unwrap_or("task");
     let file = std::env::temp_dir().join(format!("md-builtin-{scene}-{}.py", std::process::id()));
-    let parent = fenced(&b.answer(&request(task, Purpose::root())).expect("reply")).to_string();
+    let root = fenced(&b.answer(&request(task, Purpose::root())).expect("reply")).to_string();
+    let mut lines: Vec<String> = root.lines().map(str::to_string).collect();
+    assert!(
+        lines[line - 1].starts_with("walk(plan, "),
+        "line {line} of the root is not a walk: {}",
+        lines[line - 1]
+    );
+    lines[line - 1] = format!("walk(plan, {steps})");
+    let parent = lines.join("\n") + "\n";
     let v = check_program(task, &parent, &file);
-    // The root stops one step short of box_b, reached with the palms twisted.
     assert_eq!(v["ik"]["feasible"], false, "{}", v["feedback"]);
     let mut children = std::collections::BTreeMap::new();
     for seed in 0..6 {
@@ -85,17 +101,22 @@ fn repaired_in_one(b: &Builtin, task: &str) {
     std::fs::remove_file(&file).ok();
     let one_more = verdicts
         .iter()
-        .find(|(reply, _)| reply.contains("walk of 2 steps at line 3 now 3"))
+        .find(|(reply, _)| {
+            reply.contains(&format!(
+                "walk of {steps} steps at line {line} now {}",
+                steps + 1
+            ))
+        })
         .expect("a one-step child");
     assert_eq!(
         one_more.1["ik"]["feasible"], true,
         "{}\n{}",
         one_more.0, one_more.1["feedback"]
     );
-    // The two-step child gets further than its parent, to the second box.
+    // The two-step child gets further than its parent.
     let two_more = verdicts
         .iter()
-        .find(|(reply, _)| reply.contains("now 4"))
+        .find(|(reply, _)| reply.contains(&format!("now {}", steps + 2)))
         .expect("a two-step child");
     assert!(
         two_more.1["score"].as_f64() > v["score"].as_f64(),
@@ -106,7 +127,7 @@ fn repaired_in_one(b: &Builtin, task: &str) {
 }
 
 #[test]
-fn builtin_root_plans_are_kinematically_feasible_on_six_scenes() {
+fn builtin_root_plans_are_kinematically_feasible_on_seven_scenes() {
     let lib = SceneLibrary::builtin().expect("scenes");
     let b = Builtin::new(lib.clone());
     let dir = std::env::temp_dir().join(format!("md-builtin-{}", std::process::id()));
@@ -127,8 +148,7 @@ fn builtin_root_plans_are_kinematically_feasible_on_six_scenes() {
     std::fs::remove_dir_all(&dir).ok();
     // The verdicts, for the log (`--nocapture`).
     eprintln!("{}", verdicts.join("\n"));
-    // Measured: parkour_pick_place_1/2, climb_table_box, long_distance_pick_place,
-    // move_through_clutter and under_table_pick_place; banana and box_stacking are left to
-    // the search's mutations.
-    assert!(feasible.len() >= 6, "{feasible:?}\n{}", verdicts.join("\n"));
+    // Measured: all but banana, which is left to the search's mutations (box_stacking's
+    // root, one step short for the whole-plan solve, the sequential pass finds feasible).
+    assert!(feasible.len() >= 7, "{feasible:?}\n{}", verdicts.join("\n"));
 }

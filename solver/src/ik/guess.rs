@@ -14,6 +14,8 @@ const REACH: f64 = 0.36;
 const PELVIS_CLEAR: f64 = 0.12;
 /// A carried object's centre ahead of the pelvis, m.
 const CARRY: f64 = 0.38;
+/// The pelvis in front of a raised surface's edge before a step up onto it, m.
+const STEP_BACK: f64 = 0.25;
 
 #[derive(Clone, Copy, Debug)]
 struct Base {
@@ -75,6 +77,16 @@ fn reach_from_atop(p: &Problem, plan: &ContactPlan, k: usize, o: usize) -> Optio
 
 /// A warm-start state for `p`, whose modes are the first ones of `plan`.
 pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
+    warm_start_with(p, plan, false)
+}
+
+/// [`warm_start`], with `ahead` the walks head for the next mode that places the base: a
+/// mode that steps onto nothing new and reaches for no fixed or resting face (the hands on a
+/// carried box) is interpolated like a walk, a mode that sets a carried object down on a
+/// raised fixed support stands [`CARRY`] back from where it lands, facing it, and the mode
+/// before a step up onto a raised surface stands [`STEP_BACK`] in front of its edge. The sequential pass, which follows the guess knot by knot, takes it; the whole-plan
+/// solve keeps the guess without it, on which its verdicts were measured.
+pub fn warm_start_with(p: &Problem, plan: &ContactPlan, ahead: bool) -> State {
     let scene = p.scene;
     let model = p.model;
     // Bases over the whole plan, not only the prefix being solved: a prefix that ends in a
@@ -102,6 +114,8 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
     let mut bases: Vec<Option<Base>> = vec![None; nmodes];
     let mut objs_by_mode: Vec<Vec<[f64; 4]>> = Vec::with_capacity(nmodes);
     let mut prev = start;
+    // Whether the mode before placed the base ([`warm_start_with`]'s `ahead`).
+    let mut prev_informative: Option<bool> = None;
     for k in 0..nmodes {
         let values = &plan.modes[k].values;
         let mut b = prev;
@@ -110,6 +124,9 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
         // floor's end).
         let mut top = f64::NEG_INFINITY;
         let mut raised: Option<Vec3> = None;
+        // With `ahead`: the pelvis in front of the raised face's edge, for the mode before.
+        let mut approach: Option<Vec3> = None;
+        let mut informative = k == 0;
         for c in [LEFT_SOLE, RIGHT_SOLE] {
             if let ContactValue::Env { env_id } = values[c]
                 && let Some(f) = scene.feature(env_id)
@@ -135,6 +152,7 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
                 let off_face = (into(0.0) - Vec3::new(prev.x, prev.y, t)).norm() > 1e-6;
                 if t > floor_top + 0.05 || off_face {
                     raised = Some(into(0.15));
+                    approach = Some(into(-STEP_BACK));
                 }
             }
         }
@@ -145,12 +163,31 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
         if let Some(at) = raised {
             b.x = at.x;
             b.y = at.y;
+            informative = true;
+            // The mode before stands in front of the edge, unless it placed the base itself.
+            if let (true, Some(front), Some(before)) = (ahead, approach, k.checked_sub(1))
+                && bases[before].is_none()
+                && prev_informative.is_some_and(|i| !i)
+            {
+                let mut f = prev;
+                f.x = front.x;
+                f.y = front.y;
+                bases[before] = Some(f);
+            }
         }
         // Hands: stand back from the mean target, facing it.
         let mut targets = Vec::new();
+        // With `ahead`, a carried object's faces place nothing: it goes where the base goes.
+        let carried = |face: &super::problem::FaceRef| {
+            ahead
+                && scene
+                    .object_channel(face.object)
+                    .is_some_and(|oc| values[oc].is_free())
+        };
         for c in [LEFT_EE, RIGHT_EE] {
             if let ContactValue::Env { env_id } = values[c]
                 && let Some(face) = p.face(env_id)
+                && !carried(&face)
             {
                 let holder = face
                     .slot
@@ -160,6 +197,7 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
         }
         let holding = !targets.is_empty();
         if holding && raised.is_none() {
+            informative = true;
             let t = targets.iter().fold(Vec3::zeros(), |a, x| a + x) / targets.len() as f64;
             let (dx, dy) = (t.x - prev.x, t.y - prev.y);
             let dist = (dx * dx + dy * dy).sqrt();
@@ -271,14 +309,27 @@ pub fn warm_start(p: &Problem, plan: &ContactPlan) -> State {
                             h[0].max(h[1]),
                         );
                         obj[s] = [at.x, at.y, center.z + h[2] + REST_GAP, 0.0];
+                        let carried = plan.modes[k - 1].values[c].is_free();
+                        let raised_support = center.z > floor_top + 0.05;
+                        if ahead && carried && p.slot_of[f.object].is_none() && raised_support {
+                            let (dx, dy) = (at.x - prev.x, at.y - prev.y);
+                            if dx.hypot(dy) > CARRY {
+                                b.yaw = dy.atan2(dx);
+                                b.x = at.x - CARRY * b.yaw.cos();
+                                b.y = at.y - CARRY * b.yaw.sin();
+                            }
+                            informative = true;
+                        }
                     }
                 }
                 _ => {}
             }
         }
-        if !walk {
+        // With `ahead`, a mode that placed nothing is interpolated between those that did.
+        if !walk && (informative || !ahead) {
             bases[k] = Some(b);
         }
+        prev_informative = Some(informative && !walk);
         objs_by_mode.push(obj.clone());
         prev = b;
     }
@@ -486,6 +537,70 @@ walk(plan, 3)
 append_mode(plan, box=(6, 2, 1))
 append_mode(plan, left_ee=(), right_ee=())
 ";
+
+    /// The pelvis x of each knot's guess for the reference fixture `file` of `task`, without
+    /// and with `ahead`, and the layout's knots.
+    fn pelvis_x(task: &str, file: &str) -> (Vec<f64>, Vec<f64>, Vec<crate::ik::plan::Knot>) {
+        let mut out = None;
+        crate::ik::fixtures::on_problem(task, file, |p, plan| {
+            let x = |ahead| {
+                let s = warm_start_with(p, plan, ahead);
+                s.q.iter().map(|q| q[0]).collect::<Vec<f64>>()
+            };
+            out = Some((x(false), x(true), p.layout.knots.clone()));
+        });
+        out.expect("ran")
+    }
+
+    /// The climb's walk to the table: with `ahead` it ends in front of the table's edge
+    /// (x 0.25) for the step up; without, it stays where the box was grasped (x -0.86) and
+    /// the step up's switch knot jumps halfway onto the table.
+    #[test]
+    fn ahead_the_walk_before_a_step_up_ends_in_front_of_the_edge() {
+        let (plain, ahead, knots) = pelvis_x(
+            "climb_table_box/default/on_table_with_box",
+            "climb_table_box.py",
+        );
+        // The interior knot of the mode before the first that puts a sole on the table.
+        let up = knots
+            .iter()
+            .position(|k| {
+                k.kind == crate::ik::plan::KnotKind::Switch && k.values[1].env_id() == Some(2)
+            })
+            .expect("a step onto the table top (env_id 2)");
+        let before = up - 1;
+        let edge = 0.7 - 0.45;
+        assert!(
+            (ahead[before] - (edge - STEP_BACK)).abs() < 0.02,
+            "ahead: {:.3} before the step up",
+            ahead[before]
+        );
+        assert!(plain[before] < edge - 0.5, "plain: {:.3}", plain[before]);
+    }
+
+    /// The long carry's ten steps: with `ahead` they head for the far table the box is set
+    /// on (near edge x 2.6), the box landing [`CARRY`] ahead of the pelvis; without, the
+    /// walk covers under half a metre.
+    #[test]
+    fn ahead_the_walk_heads_where_the_carried_box_is_set_down() {
+        let (plain, ahead, knots) = pelvis_x(
+            "long_distance_pick_place/default/box_on_far_table",
+            "long_distance_pick_place.py",
+        );
+        let place = knots
+            .iter()
+            .position(|k| {
+                k.values[4].env_id() == Some(8)
+                    || matches!(k.values[4], ContactValue::Object { env_id: 8, .. })
+            })
+            .expect("the placement on the far table (env_id 8)");
+        assert!(
+            ahead[place] > 2.1,
+            "ahead: {:.3} at the placement",
+            ahead[place]
+        );
+        assert!(plain[place] < 0.0, "plain: {:.3}", plain[place]);
+    }
 
     /// The box that the robot will stand on to reach the banana is guessed set down on the
     /// table as near the shelf as the table top allows, not where it was carried to.

@@ -122,6 +122,36 @@ fn attempt(
     }
 }
 
+/// Test support: fixture plans on their tasks.
+#[cfg(test)]
+pub(crate) mod fixtures {
+    use super::*;
+
+    /// Runs `f` on the whole-plan problem of fixture `file` (tests/fixtures/plans) on `task`
+    /// (default weights) and the plan.
+    pub fn on_problem(task: &str, file: &str, f: impl FnOnce(&Problem, &ContactPlan)) {
+        let lib = scenes::SceneLibrary::builtin().expect("scenes");
+        let task = lib
+            .task(&scenes::TaskId::parse(task).expect("id"))
+            .expect("task");
+        let path = format!(
+            "{}/../tests/fixtures/plans/{file}",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        let src = std::fs::read_to_string(path).expect("fixture");
+        let limits = scenes::program::Limits::default();
+        let (plan, _) = scenes::program::evaluate(&task.scene, &src, &limits).expect("runs");
+        let model = robots::g1::model();
+        let p = Problem::new(
+            &task.scene,
+            &model,
+            plan::layout(&plan.modes),
+            Weights::default(),
+        );
+        f(&p, &plan);
+    }
+}
+
 /// True when MOTIONDISCO_IK_TRACE is set: the solver then reports on stderr (for tuning).
 pub(crate) fn tracing() -> bool {
     std::env::var_os("MOTIONDISCO_IK_TRACE").is_some()
@@ -341,7 +371,8 @@ fn sequential_attempt(
 ) -> Option<Attempt> {
     let layout = plan::layout(&plan.modes);
     let problem = Problem::new(scene, model, layout.clone(), weights.clone());
-    let pass = sequential::pass(&problem, guess::warm_start(&problem, plan), settings);
+    let start = guess::warm_start_with(&problem, plan, true);
+    let pass = sequential::pass(&problem, plan, start, settings);
     work.iterations += pass.iterations;
     work.factorisations += pass.factorisations;
     work.solves += 1;

@@ -11,6 +11,9 @@
 
 use std::cell::RefCell;
 
+use scenes::ContactPlan;
+use scenes::scene::ChannelKind;
+
 use super::problem::{Problem, Row, Square, State, Workspace};
 use super::solve::joint_limit_rows;
 use crate::qp::Qp;
@@ -21,12 +24,19 @@ const WINDOW_ITER: usize = 25;
 
 /// The largest trust region of a window's step (rad, m; [`Settings::trust`]): the QP holds
 /// every row of the window, but a long step crosses collision rows it does not yet see. At
-/// 0.2 or 0.4 instead, the passes of PPP1's and the climb's reference plans fail.
+/// 0.2 or 0.4 instead (before the foothold pull), the passes of PPP1's and the climb's
+/// reference plans failed.
 const TRUST: f64 = 0.3;
 
 /// Iterations in which a window's violation must fall by a tenth ([`Settings::progress_window`]):
 /// a window that cannot meet its knot settles within a few steps, and a wider one is tried.
 const PROGRESS_WINDOW: usize = 4;
+
+/// Weight of the pull of a step's new foothold toward the guess's, in a walk knot's own
+/// window (per m², rad²): at 1 or 30 instead the clutter's pass fails (at knot 21), and
+/// without it the long carry's pass takes 3.8 times the work (QPs times knots), the climb's
+/// 3.4 times.
+const FOOTHOLD_PULL: f64 = 10.0;
 
 /// Knots in the first window wider than one, which then doubles: the knots of a stance (a
 /// step, a grasp) span two modes, four knots.
@@ -44,9 +54,12 @@ struct Window<'p, 'a> {
     local: Vec<usize>,
     n: usize,
     ws: RefCell<Workspace>,
+    /// Footholds the window's new sole phases are pulled toward (phase, values, weight).
+    pulls: Vec<(usize, Vec<f64>, f64)>,
 }
 
 impl<'p, 'a> Window<'p, 'a> {
+    /// The window over knots `a..=b`.
     fn new(p: &'p Problem<'a>, a: usize, b: usize) -> Self {
         let v = &p.vars;
         let mut local = vec![usize::MAX; v.n];
@@ -74,6 +87,7 @@ impl<'p, 'a> Window<'p, 'a> {
             local,
             n,
             ws: RefCell::new(p.workspace()),
+            pulls: Vec::new(),
         }
     }
 
@@ -106,6 +120,18 @@ impl Nlp for Window<'_, '_> {
             self.localise(&mut c.jac);
         }
         costs.retain(|c| !c.jac.is_empty());
+        for (ph, target, w) in &self.pulls {
+            for (d, t) in target.iter().enumerate() {
+                let i = self.local[self.p.vars.phase(*ph, d)];
+                if i != usize::MAX {
+                    costs.push(Square {
+                        value: state.phase[*ph][d] - t,
+                        jac: vec![(i, 1.0)],
+                        weight: *w,
+                    });
+                }
+            }
+        }
         (rows, costs)
     }
 
@@ -157,7 +183,14 @@ pub struct Pass {
 /// Solves the knots of `p` in order from `state`. Each knot starts from the solved knot
 /// before it, moved as `state` moves between the two. The pass stops at the first knot that
 /// no window back to knot 1 (knot 0 is the scene's start) meets.
-pub fn pass(p: &Problem, mut state: State, settings: &Settings) -> Pass {
+pub fn pass(p: &Problem, plan: &ContactPlan, mut state: State, settings: &Settings) -> Pass {
+    let walk = |k: usize| {
+        matches!(
+            plan.sources.get(p.layout.knots[k].mode),
+            Some(scenes::ModeSource::Walk { .. })
+        )
+    };
+    let sole = |ph: usize| p.scene.channels[p.layout.phases[ph].channel].kind == ChannelKind::Sole;
     let settings = Settings {
         max_iter: WINDOW_ITER,
         structured: false,
@@ -195,7 +228,17 @@ pub fn pass(p: &Problem, mut state: State, settings: &Settings) -> Pass {
         }
         let mut a = k;
         loop {
-            let w = Window::new(p, a, k);
+            let mut w = Window::new(p, a, k);
+            if a == k && walk(k) {
+                // A step's new foothold is free in the window, and the least change from the
+                // knot before puts it where the foot already is: the walk would stand still.
+                w.pulls = w
+                    .phases
+                    .iter()
+                    .filter(|&&ph| sole(ph))
+                    .map(|&ph| (ph, guess.phase[ph].clone(), FOOTHOLD_PULL))
+                    .collect();
+            }
             let solved = sqp::solve(&w, state.clone(), &settings);
             out.iterations += solved.info.iterations;
             out.factorisations += solved.info.factorisations;
@@ -205,10 +248,17 @@ pub fn pass(p: &Problem, mut state: State, settings: &Settings) -> Pass {
                     .rows
                     .iter()
                     .max_by(|x, y| x.violation().total_cmp(&y.violation()));
+                // Where the pass has the pelvis against the guess: a walk the pass lags on.
+                let (q, g) = (&solved.state.q[k], &guess.q[k]);
                 eprintln!(
-                    "  window {a}..={k} (mode {} {:?}): {:?} in {} QPs {:.1} ms, worst {:?}",
+                    "  window {a}..={k} (mode {} {:?}) pelvis ({:+.2} {:+.2} {:.2}) guess ({:+.2} {:+.2}): {:?} in {} QPs {:.1} ms, worst {:?}",
                     p.layout.knots[k].mode,
                     p.layout.knots[k].kind,
+                    q[0],
+                    q[1],
+                    q[2],
+                    g[0],
+                    g[1],
                     solved.status,
                     solved.info.iterations,
                     solved.info.solve_time * 1e3,
@@ -240,28 +290,13 @@ pub fn pass(p: &Problem, mut state: State, settings: &Settings) -> Pass {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ik::{guess, plan};
-    use scenes::ContactPlan;
-    use scenes::program::{Limits, evaluate};
+    use crate::ik::guess;
 
     const PPP2: &str = "parkour_pick_place_2/default/place_box_on_table";
 
     /// Runs `f` on the whole-plan problem of PPP2's fixture `file` and the plan.
     fn on_ppp2(file: &str, f: impl FnOnce(&Problem, &ContactPlan)) {
-        let lib = scenes::SceneLibrary::builtin().expect("scenes");
-        let task = lib
-            .task(&scenes::TaskId::parse(PPP2).expect("id"))
-            .expect("task");
-        let path = format!(
-            "{}/../tests/fixtures/plans/{file}",
-            env!("CARGO_MANIFEST_DIR")
-        );
-        let src = std::fs::read_to_string(path).expect("fixture");
-        let (plan, _) = evaluate(&task.scene, &src, &Limits::default()).expect("runs");
-        let model = robots::g1::model();
-        let layout = plan::layout(&plan.modes);
-        let p = Problem::new(&task.scene, &model, layout, Default::default());
-        f(&p, &plan);
+        crate::ik::fixtures::on_problem(PPP2, file, f);
     }
 
     /// A window's rows and costs, in its own columns, have the gradients of the whole
@@ -289,7 +324,7 @@ mod tests {
     fn a_pass_that_meets_every_knot_is_a_feasible_point_of_the_plan() {
         on_ppp2("parkour_pick_place_2.py", |p, plan| {
             let settings = Settings::default();
-            let out = pass(p, guess::warm_start(p, plan), &settings);
+            let out = pass(p, plan, guess::warm_start_with(p, plan, true), &settings);
             assert_eq!(out.failed, None);
             assert!(out.windows >= p.vars.knots, "{} windows", out.windows);
             let (rows, _) = p.linearize(&out.state);
@@ -303,7 +338,12 @@ mod tests {
     #[test]
     fn a_pass_stops_where_the_plan_cannot_be_met() {
         on_ppp2("parkour_pick_place_2_from_floor.py", |p, plan| {
-            let out = pass(p, guess::warm_start(p, plan), &Settings::default());
+            let out = pass(
+                p,
+                plan,
+                guess::warm_start_with(p, plan, true),
+                &Settings::default(),
+            );
             let failed = out
                 .failed
                 .expect("the pass met every knot of an infeasible plan");
