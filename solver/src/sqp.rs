@@ -89,8 +89,9 @@ pub struct Settings {
     /// and the TO: their QPs' sets rarely verify (36 of 1,353 over the check's bench plans,
     /// none of the first TO step's 25), and each miss costs four factorisations.
     pub active_set: bool,
-    /// `Some(r)`: an adaptive ℓ∞ trust region on the step, at most `r`, halved toward the
-    /// step taken on each rejection and doubled on each full step accepted. The exact
+    /// `Some(r)`: an adaptive ℓ∞ trust region on the step, at most `r`: half the step's
+    /// length after a rejection, the part taken after a shortened step, doubled after a
+    /// full one (reset with ρ). The exact
     /// penalty's step is not bounded by its damping (ρ·|∇c| outweighs it), so a problem whose
     /// QP holds every row ([`Nlp::inactive`]) needs one to keep its steps where the
     /// linearisation holds. Off for the whole-plan check and the TO.

@@ -222,7 +222,9 @@ pub fn check(scene: &Scene, model: &Model, plan: &ContactPlan, settings: &Settin
     check_with(scene, model, plan, settings, &Weights::default())
 }
 
-/// [`check`] with other weights and margins than the defaults.
+/// [`check`] with other weights and margins than the defaults. The balanced check (with
+/// [`Weights::balance`]), the TO's start, keeps the whole-plan solve without the sequential
+/// pass: the TO's figures were measured from its knots.
 pub fn check_with(
     scene: &Scene,
     model: &Model,
@@ -230,15 +232,38 @@ pub fn check_with(
     settings: &Settings,
     weights: &Weights,
 ) -> Report {
-    let settings = (settings, weights);
+    check_by(
+        scene,
+        model,
+        plan,
+        (settings, weights),
+        weights.balance.is_none(),
+    )
+}
+
+/// [`check`] by the whole-plan solve alone, without the sequential pass first: the knots
+/// the TO starts from when the balanced check's do not serve ([`crate::to::Start`]).
+pub fn check_whole_plan(
+    scene: &Scene,
+    model: &Model,
+    plan: &ContactPlan,
+    settings: &Settings,
+) -> Report {
+    check_by(scene, model, plan, (settings, &Weights::default()), false)
+}
+
+/// The check, by the sequential pass first when `pass`, else by the whole-plan solve alone.
+fn check_by(
+    scene: &Scene,
+    model: &Model,
+    plan: &ContactPlan,
+    settings: (&Settings, &Weights),
+    pass: bool,
+) -> Report {
     let t0 = Instant::now();
     let k = plan.modes.len();
     let mut work = Work::default();
-    // The balanced check is the TO's start, whose figures were measured from the whole-plan
-    // solve's knots: it keeps that solve.
-    let found = weights
-        .balance
-        .is_none()
+    let found = pass
         .then(|| sequential_attempt(scene, model, plan, settings, &mut work))
         .flatten();
     let full = match found {

@@ -59,13 +59,15 @@ pub struct Settings {
 /// other fails.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Start {
-    /// The check's report as given.
+    /// The check's knots: the whole-plan solve's ([`ik::check_whole_plan`]), or the report
+    /// given when that solve finds the plan infeasible.
     Check,
     /// The check rerun with the quasi-static balance rows, the CoM this far (m) inside the
-    /// support of every knot ([`ik::balanced`]); the report given when that is infeasible.
+    /// support of every knot ([`ik::balanced`]); [`Start::Check`]'s knots when that is
+    /// infeasible.
     Balanced(f64),
-    /// [`Start::Balanced`], and when that does not converge, the check's report: a plan
-    /// that fails costs two solves.
+    /// [`Start::Balanced`], and when that does not converge, [`Start::Check`]'s knots: a
+    /// plan that fails costs two solves.
     BalancedThenCheck(f64),
 }
 
@@ -464,15 +466,31 @@ pub fn optimize(
     };
     let balanced =
         margin.and_then(|m| ik::balanced(scene, model, plan, &ik::Settings::default(), m));
-    let (first, used) = match &balanced {
-        Some(b) => (b, StartUsed::Balanced),
-        None => (ik, StartUsed::Check),
+    // The check's knots as the whole-plan solve finds them, on which the TO was tuned (from
+    // the sequential pass's, PPP2's first step does not converge), or the report given when
+    // that solve finds the plan infeasible.
+    let whole = || {
+        let w = ik::check_whole_plan(scene, model, plan, &ik::Settings::default());
+        if w.feasible { w } else { ik.clone() }
     };
-    let mut report = solve_from(scene, model, plan, targets, first, settings, used)?;
+    let (first, used) = match balanced.clone() {
+        Some(b) => (b, StartUsed::Balanced),
+        None => (whole(), StartUsed::Check),
+    };
+    let mut report = solve_from(scene, model, plan, targets, &first, settings, used)?;
     if fallback && balanced.is_some() && !report.converged {
         // The check's own knots: where the balanced start fails, they may not. When neither
         // converges the report is theirs, whose feedback follows the check's knots.
-        report = solve_from(scene, model, plan, targets, ik, settings, StartUsed::Check)?;
+        let check = whole();
+        report = solve_from(
+            scene,
+            model,
+            plan,
+            targets,
+            &check,
+            settings,
+            StartUsed::Check,
+        )?;
         report.attempts = 2;
     }
     report.solve_time = t0.elapsed().as_secs_f64();
