@@ -3,7 +3,7 @@
 //! fixed (the paper's sequential kinematic optimisation, section 3.1). When a knot cannot be
 //! met with the earlier choices fixed (a foot put down where the next step up cannot start
 //! from it), the knots before it are solved again with it jointly, in windows that double
-//! back toward the plan's start.
+//! back toward the plan's start, up to [`WIDEST`] knots.
 //!
 //! Every row of the joint problem belongs to one knot (an object's sweep to the later of its
 //! two) or to the phases, so a pass whose knots all end within tolerance is a feasible point
@@ -41,6 +41,12 @@ const FOOTHOLD_PULL: f64 = 10.0;
 /// Knots in the first window wider than one, which then doubles: the knots of a stance (a
 /// step, a grasp) span two modes, four knots.
 const FIRST_WIDE: usize = 4;
+
+/// Knots in the widest window: a knot that no window of this many knots ending there meets
+/// stops the pass, and the whole-plan solve decides. The clutter's reference pass needs
+/// windows of 16 knots; windows back to knot 1 met no reference plan's knot that these did
+/// not, and on the plans that skip their scene's intent they cost 0.8 to 1.2 s each.
+const WIDEST: usize = 16;
 
 /// Knots `a..=b` of the joint problem, with the phases that start there; everything else
 /// fixed at the state's values.
@@ -182,7 +188,8 @@ pub struct Pass {
 
 /// Solves the knots of `p` in order from `state`. Each knot starts from the solved knot
 /// before it, moved as `state` moves between the two. The pass stops at the first knot that
-/// no window back to knot 1 (knot 0 is the scene's start) meets.
+/// no window of up to [`WIDEST`] knots, back to knot 1 at most (knot 0 is the scene's start),
+/// meets.
 pub fn pass(p: &Problem, plan: &ContactPlan, mut state: State, settings: &Settings) -> Pass {
     let walk = |k: usize| {
         matches!(
@@ -269,7 +276,7 @@ pub fn pass(p: &Problem, plan: &ContactPlan, mut state: State, settings: &Settin
                 state = solved.state;
                 break;
             }
-            if a <= first {
+            if a <= first || k + 1 - a >= WIDEST {
                 out.failed = Some(k);
                 out.state = state;
                 return out;
@@ -348,8 +355,10 @@ mod tests {
                 .failed
                 .expect("the pass met every knot of an infeasible plan");
             assert!(p.layout.knots[failed].mode <= 9, "failed at knot {failed}");
-            // It widened its window back to knot 1 before it stopped.
+            // It widened its window before it stopped, and not past WIDEST knots: the knots
+            // before it each met alone, the failing one tried in windows of 1, 4, 8 and 16.
             assert!(out.windows > failed + 1, "{} windows", out.windows);
+            assert!(out.windows <= failed + 4, "{} windows", out.windows);
         });
     }
 }
