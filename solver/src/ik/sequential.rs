@@ -60,8 +60,9 @@ struct Window<'p, 'a> {
     local: Vec<usize>,
     n: usize,
     ws: RefCell<Workspace>,
-    /// Footholds the window's new sole phases are pulled toward (phase, values, weight).
-    pulls: Vec<(usize, Vec<f64>, f64)>,
+    /// Footholds the window's new sole phases are pulled toward, with weight
+    /// [`FOOTHOLD_PULL`] (phase, values).
+    pulls: Vec<(usize, Vec<f64>)>,
 }
 
 impl<'p, 'a> Window<'p, 'a> {
@@ -126,14 +127,14 @@ impl Nlp for Window<'_, '_> {
             self.localise(&mut c.jac);
         }
         costs.retain(|c| !c.jac.is_empty());
-        for (ph, target, w) in &self.pulls {
+        for (ph, target) in &self.pulls {
             for (d, t) in target.iter().enumerate() {
                 let i = self.local[self.p.vars.phase(*ph, d)];
                 if i != usize::MAX {
                     costs.push(Square {
                         value: state.phase[*ph][d] - t,
                         jac: vec![(i, 1.0)],
-                        weight: *w,
+                        weight: FOOTHOLD_PULL,
                     });
                 }
             }
@@ -243,7 +244,7 @@ pub fn pass(p: &Problem, plan: &ContactPlan, mut state: State, settings: &Settin
                     .phases
                     .iter()
                     .filter(|&&ph| sole(ph))
-                    .map(|&ph| (ph, guess.phase[ph].clone(), FOOTHOLD_PULL))
+                    .map(|&ph| (ph, guess.phase[ph].clone()))
                     .collect();
             }
             let solved = sqp::solve(&w, state.clone(), &settings);
