@@ -98,15 +98,17 @@ fn fails_at(id: &str, file: &str, mode: usize) -> Report {
         cause.amount > 0.05,
         "the failure is not marginal: {cause:?}"
     );
-    // The knots reported are the feasible prefix's (the sequential pass's or a probe's):
-    // they pass the same re-check as a feasible plan's.
+    // The knots reported are the longest feasible prefix's (the bisection probe that found
+    // it): they pass the same re-check as a feasible plan's.
     let mut prefix = plan.clone();
     prefix.modes.truncate(r.prefix);
     assert_eq!(
         r.knots.len(),
         solver::ik::plan::layout(&prefix.modes).knots.len()
     );
-    verify(id, &prefix, &r);
+    if r.prefix > 0 {
+        verify(id, &prefix, &r);
+    }
     r
 }
 
