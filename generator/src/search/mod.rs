@@ -815,7 +815,6 @@ impl Run {
                 let mut c = self.cache.lock().unwrap_or_else(|e| e.into_inner());
                 c.entry(n.program.clone()).or_default().clone()
             };
-            let t0 = Instant::now();
             let done = cell
                 .get_or_init(|| async {
                     let mut e = Node::new(0, None, Mutation::Diff, 0, String::new());
@@ -834,17 +833,19 @@ impl Run {
                     };
                     let ev = self.search.evaluator.clone();
                     let program = n.program.clone();
-                    let t1 = Instant::now();
                     let out = tokio::task::spawn_blocking(move || {
                         let _permit = permit;
-                        ev.evaluate(&program)
+                        // Timed on the worker: the evaluation alone, without the wait for
+                        // the worker or for the runtime to resume this task.
+                        let t1 = Instant::now();
+                        let o = ev.evaluate(&program);
+                        (o, t1.elapsed().as_secs_f64())
                     })
                     .await;
                     match out {
-                        Ok(o) => {
+                        Ok((o, eval_s)) => {
                             fill_evaluation(&mut e, &o);
-                            // The evaluation alone, without the wait for a worker.
-                            e.clock.eval_s = t1.elapsed().as_secs_f64();
+                            e.clock.eval_s = eval_s;
                             if let Some(s) = &self.search.shared {
                                 s.put(&n.program, &e);
                             }
@@ -855,13 +856,14 @@ impl Run {
                 })
                 .await;
             copy_evaluation(&mut n, done);
-            n.clock.eval_s = t0.elapsed().as_secs_f64();
+            // The evaluation's own time: a batch-mate that waited for a worker, or for the
+            // same program's evaluation, is not charged the wait.
+            n.clock.eval_s = done.clock.eval_s;
             if done.notes.iter().any(|x| x == SHARED_NOTE) {
                 notes.push(format!(
                     "{SHARED_NOTE}: its evaluation reused, its {:.1} s charged",
                     done.clock.eval_s
                 ));
-                n.clock.eval_s = done.clock.eval_s;
             }
         }
         n.notes = notes;

@@ -624,3 +624,43 @@ fn repeats_spend_no_budget_and_a_backend_that_runs_dry_stops_the_search() {
     assert_eq!(t.children(), 1 + STALE_BATCHES as usize);
     assert!(t.nodes.iter().all(|n| n.parent.is_none_or(|p| p <= 1)));
 }
+
+#[test]
+fn a_node_is_charged_its_own_evaluation_not_the_wait_for_a_worker() {
+    // Every proposal a different program whose loop takes a while to run, four to a batch,
+    // one worker: each child's evaluation waits for its batch-mates'. Run one at a time, the
+    // evaluations sum to less than the search's time; charged the waits, to about 2.5 times
+    // their own (1 + 2 + 3 + 4 evaluations' time for a batch of four).
+    let b = Scripted::new(|r, i| match r.purpose {
+        Purpose::Judge => Ok("NOVEL".into()),
+        _ => Ok(program(&format!(
+            "n = 0\nfor k in range({}):\n    n += k\nwalk(plan, 1)\n",
+            300_000 + i
+        ))),
+    });
+    let settings = Settings {
+        batch: 4,
+        ..one_island(4)
+    };
+    let (a, _) = grow(&search(b, settings, 8, 1), None);
+    let children: Vec<_> = a
+        .tree
+        .evaluated_nodes()
+        .filter(|n| n.parent.is_some())
+        .collect();
+    assert_eq!(children.len(), 8);
+    assert!(
+        children
+            .iter()
+            .all(|n| n.band != crate::scoring::Band::Program),
+        "{}",
+        children[0].feedback
+    );
+    let summed: f64 = children.iter().map(|n| n.clock.eval_s).sum();
+    assert!(summed > 0.0);
+    assert!(
+        summed <= a.elapsed_s,
+        "{summed} s of evaluation in a {} s search",
+        a.elapsed_s
+    );
+}
