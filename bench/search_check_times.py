@@ -2,9 +2,9 @@
 """The kinematic check's time over the plans a search proposes, not only the fixtures.
 
 `cargo bench -p solver --bench ik` times the check on the reference and intent-skipping
-fixture plans. A search evaluates whatever its backend proposes, mostly plans that fail
-somewhere, and an infeasible plan takes the check's slow path (the pass, the whole-plan solve,
-the bisection). This script runs one builtin-backend search per default benchmark task, one
+fixture plans. A search evaluates whatever its backend proposes, many plans that fail
+somewhere among them, and an infeasible plan takes the check's slow path (the pass, the
+whole-plan solve, the bisection). This script runs one builtin-backend search per default benchmark task, one
 evaluation at a time on one core, to `--stage ik`, and prints the distribution of the
 evaluation times it recorded per node (program, rules and check; repeats of an evaluated
 program are left out).
