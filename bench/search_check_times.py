@@ -4,10 +4,10 @@
 `cargo bench -p solver --bench ik` times the check on the reference and intent-skipping
 fixture plans. A search evaluates whatever its backend proposes, many plans that fail
 somewhere among them, and an infeasible plan takes the check's slow path (the pass, the
-whole-plan solve, the bisection). This script runs one builtin-backend search per default benchmark task, one
-evaluation at a time on one core, to `--stage ik`, and prints the distribution of the
-evaluation times it recorded per node (program, rules and check; repeats of an evaluated
-program are left out).
+whole-plan solve, the bisection). This script runs one builtin-backend search per default
+benchmark task, one evaluation at a time on one core, to `--stage ik`, and prints the
+distribution of the evaluation times it recorded per node (program, rules and check;
+repeats of an evaluated program are left out).
 
     python3 bench/search_check_times.py               # builds the release binary first
     python3 bench/search_check_times.py --budget 8 --bin target/release/motiondisco
