@@ -2,10 +2,11 @@
 
 use std::path::PathBuf;
 
-use robots::spatial::Vec3;
+use robots::spatial::{Mat3, Se3, Vec3};
 use scenes::program::{Limits, evaluate};
 use scenes::{ChannelKind, ContactPlan, SceneLibrary, Task, TaskId};
-use solver::ik::{Report, Settings, check};
+use solver::collision::Collidable;
+use solver::ik::{KnotOut, Report, Settings, check};
 
 fn fixture(name: &str) -> String {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -114,7 +115,8 @@ fn fails_at(id: &str, file: &str, mode: usize) -> Report {
 
 /// Re-checks a solution from its knots alone, not the solver's rows: every sole and palm in
 /// contact lies flat on its face (sole corners inside it), resting objects sit on their
-/// supports, joints are within limits.
+/// supports, joints are within limits, every pair of shapes keeps its clearance, and each
+/// contact phase holds its contact in place.
 fn verify(id: &str, plan: &ContactPlan, r: &Report) {
     let t = task(id);
     let scene = &t.scene;
@@ -218,6 +220,233 @@ fn verify(id: &str, plan: &ContactPlan, r: &Report) {
             }
         }
     }
+    // The rows hold to the solver's tolerance: a clearance to `clearance - tol`, a phase's
+    // contact to `tol` per coordinate at each knot (so two knots to 2·√3·tol).
+    let w = solver::ik::Weights::default();
+    let tol = Settings::default().tol;
+    let [scene_gap, self_gap, object_gap] = clearances(&model, scene, plan, r);
+    for ((d, what), least) in [
+        (scene_gap, w.clearance - tol),
+        (self_gap, w.self_clearance - tol),
+        (object_gap, w.clearance - tol),
+    ] {
+        assert!(
+            d >= least - 1e-9,
+            "{what}: {d:.4} m apart, at least {least} expected"
+        );
+    }
+    let drift = drifts(&model, scene, plan, r);
+    let most = 2.0 * 3f64.sqrt() * tol;
+    for (name, (d, what)) in [
+        ("sole position", drift.sole),
+        ("sole rotation", drift.sole_rot),
+        ("palm point", drift.palm),
+        ("resting object", drift.rest),
+    ] {
+        assert!(d <= most, "{name} of {what} moves {d:.4} over its phase");
+    }
+}
+
+/// Poses of every scene object at a knot: movable ones where the knot puts them, fixed ones
+/// as in the scene, a floor as the 10 cm slab under its top.
+fn object_poses(scene: &scenes::Scene, knot: &KnotOut) -> Vec<(Collidable, Se3)> {
+    scene
+        .objects
+        .iter()
+        .map(|o| {
+            let h = o.shape.half_extents();
+            let floor = h[2] <= 0.0;
+            let half = Vec3::new(h[0], h[1], if floor { 0.05 } else { h[2] });
+            let pose = match knot.objects.iter().find(|(n, _)| *n == o.name) {
+                Some((_, p)) => solver::ik::problem::object_pose(p),
+                None => {
+                    let dz = if floor { 0.05 } else { 0.0 };
+                    let c = Vec3::new(o.xyz[0], o.xyz[1], o.xyz[2] - dz);
+                    Se3::new(Mat3::identity(), c)
+                }
+            };
+            (Collidable::cuboid(half), pose)
+        })
+        .collect()
+}
+
+/// parry's signed distance between two placed shapes, with no activation distance (pairs
+/// over 1 m apart count as 1 m): every pair is measured, not only those the solver's rows
+/// covered.
+fn distance(a: &Collidable, pa: &Se3, b: &Collidable, pb: &Se3) -> f64 {
+    solver::collision::proximity(a, pa, b, pb, 1.0).map_or(1.0, |p| p.distance)
+}
+
+/// The smallest clearances of a solution, measured from its knots alone: robot colliders
+/// against every scene object (a contact's link and its parent excepted against the object
+/// it touches, and a sole on a top face against fixed tops level with it), the model's
+/// self-collision pairs, and movable objects against the rest (an object and its support
+/// excepted). Each is `(distance, what)` at its worst knot.
+fn clearances(
+    model: &robots::Model,
+    scene: &scenes::Scene,
+    plan: &ContactPlan,
+    r: &Report,
+) -> [(f64, String); 3] {
+    let mut data = robots::Data::new(model);
+    let layout = solver::ik::plan::layout(&plan.modes);
+    let robot: Vec<Collidable> = model
+        .colliders
+        .iter()
+        .map(|c| Collidable::from_robot(&c.shape))
+        .collect();
+    let mut worst = std::array::from_fn(|_| (f64::INFINITY, String::new()));
+    let mut note = |i: usize, d: f64, what: String| {
+        if d < worst[i].0 {
+            worst[i] = (d, what);
+        }
+    };
+    for (k, knot) in r.knots.iter().enumerate() {
+        robots::forward_kinematics(model, &mut data, &knot.q);
+        let objects = object_poses(scene, knot);
+        let values = &layout.knots[k].values;
+        let mut excused: Vec<(usize, usize)> = Vec::new();
+        let mut supports: Vec<(usize, usize)> = Vec::new();
+        for (c, ch) in scene.channels.iter().enumerate() {
+            let Some(f) = values[c].env_id().and_then(|e| scene.feature(e)) else {
+                continue;
+            };
+            match ch.kind {
+                ChannelKind::Object(o) => supports.push((o, f.object)),
+                ChannelKind::Sole | ChannelKind::Ee => {
+                    let frame = model.contact_for_channel(&ch.name).expect("contact frame");
+                    let links = [frame.body, model.body_parent[frame.body]];
+                    let rect = scene.objects[f.object].rect(f.face);
+                    for (o, other) in scene.objects.iter().enumerate() {
+                        let level = ch.kind == ChannelKind::Sole
+                            && rect.normal[2] > 0.99
+                            && !other.is_movable()
+                            && (other.top_z() - rect.center[2]).abs() < 1e-3;
+                        if o == f.object || level {
+                            excused.extend(links.iter().map(|&l| (l, o)));
+                        }
+                    }
+                }
+            }
+        }
+        let placed: Vec<Se3> = model
+            .colliders
+            .iter()
+            .map(|c| data.body_pose[c.body].compose(&c.placement))
+            .collect();
+        for (i, c) in model.colliders.iter().enumerate() {
+            for (o, (shape, pose)) in objects.iter().enumerate() {
+                if !excused.contains(&(c.body, o)) {
+                    let d = distance(&robot[i], &placed[i], shape, pose);
+                    note(
+                        0,
+                        d,
+                        format!("knot {k}: {} – {}", c.name, scene.objects[o].name),
+                    );
+                }
+            }
+        }
+        for &(i, j) in &model.collision_pairs {
+            let d = distance(&robot[i], &placed[i], &robot[j], &placed[j]);
+            let (a, b) = (&model.colliders[i].name, &model.colliders[j].name);
+            note(1, d, format!("knot {k}: {a} – {b}"));
+        }
+        for (o, obj) in scene.objects.iter().enumerate() {
+            for other in (0..scene.objects.len()).filter(|&x| x != o) {
+                let support = supports.contains(&(o, other)) || supports.contains(&(other, o));
+                if !obj.is_movable() || support || (scene.objects[other].is_movable() && other < o)
+                {
+                    continue;
+                }
+                let d = distance(
+                    &objects[o].0,
+                    &objects[o].1,
+                    &objects[other].0,
+                    &objects[other].1,
+                );
+                let name = &scene.objects[other].name;
+                note(2, d, format!("knot {k}: {} – {name}", obj.name));
+            }
+        }
+    }
+    worst
+}
+
+/// How far each phase's contact moves over its knots, measured from the knots alone (the
+/// largest over phases, with the phase's channel and first knot): a sole's pose in its
+/// holder's frame (the world, or the object it stands on), as position and as rotation
+/// (rad); a palm's point in its holder's frame (a palm is a point contact with a normal: its
+/// turn about the normal is free); a resting object's pose in its support's frame.
+struct Drift {
+    sole: (f64, String),
+    sole_rot: (f64, String),
+    palm: (f64, String),
+    rest: (f64, String),
+}
+
+fn drifts(model: &robots::Model, scene: &scenes::Scene, plan: &ContactPlan, r: &Report) -> Drift {
+    let mut data = robots::Data::new(model);
+    let layout = solver::ik::plan::layout(&plan.modes);
+    let zero = || (0.0, String::new());
+    let mut d = Drift {
+        sole: zero(),
+        sole_rot: zero(),
+        palm: zero(),
+        rest: zero(),
+    };
+    let bump = |slot: &mut (f64, String), x: f64, what: &str| {
+        if x > slot.0 {
+            *slot = (x, what.to_string());
+        }
+    };
+    for phase in &layout.phases {
+        let ch = &scene.channels[phase.channel];
+        let what = format!("{} from knot {}", ch.name, phase.knots[0]);
+        let Some(f) = phase.value.env_id().and_then(|e| scene.feature(e)) else {
+            continue;
+        };
+        let holder_name = &scene.objects[f.object].name;
+        // The contact's pose in its holder's frame (the world for a fixed holder), per knot.
+        let mut poses: Vec<Se3> = Vec::new();
+        for &k in &phase.knots {
+            let knot = &r.knots[k];
+            let holder = match knot.objects.iter().find(|(n, _)| n == holder_name) {
+                Some((_, p)) => solver::ik::problem::object_pose(p),
+                None => Se3::IDENTITY,
+            };
+            let world = match ch.kind {
+                ChannelKind::Object(_) => {
+                    let (_, p) = knot
+                        .objects
+                        .iter()
+                        .find(|(n, _)| *n == ch.name)
+                        .expect("object pose");
+                    solver::ik::problem::object_pose(p)
+                }
+                ChannelKind::Sole | ChannelKind::Ee => {
+                    robots::forward_kinematics(model, &mut data, &knot.q);
+                    let frame = model.contact_for_channel(&ch.name).expect("contact frame");
+                    frame.world_pose(&data.body_pose[frame.body])
+                }
+            };
+            poses.push(holder.inverse().compose(&world));
+        }
+        let first = &poses[0];
+        for p in &poses[1..] {
+            let moved = (p.trans - first.trans).norm();
+            let rel = first.rot.transpose() * p.rot;
+            let angle = ((rel.trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos();
+            match ch.kind {
+                ChannelKind::Sole => {
+                    bump(&mut d.sole, moved, &what);
+                    bump(&mut d.sole_rot, angle, &what);
+                }
+                ChannelKind::Ee => bump(&mut d.palm, moved, &what),
+                ChannelKind::Object(_) => bump(&mut d.rest, moved.max(angle), &what),
+            }
+        }
+    }
+    d
 }
 
 /// The foot box lies flush on the floor before each lift: linearised at one witness point,
