@@ -1,8 +1,10 @@
-//! Runs the kinematic check and the TO on one reference plan and prints the verdicts:
+//! Runs the kinematic check and the TO on one reference plan and prints the verdicts and, per
+//! contact of each palm, how far it turns about the face normal over the 50 Hz frames:
 //! `cargo run --release -p solver --example to_plan -- TASK FILE`.
 
+use robots::spatial::{Se3, Vec3, unit_quaternion_wxyz};
 use scenes::program::{Limits, evaluate};
-use scenes::{SceneLibrary, TaskId};
+use scenes::{ChannelKind, ContactPlan, SceneLibrary, Task, TaskId};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -114,25 +116,91 @@ fn main() {
         return;
     }
     match solver::to::optimize(&task.scene, &model, &plan, targets, &ik, &settings) {
-        Ok(r) => eprintln!(
-            "to: converged {} from the {} start ({} attempts) status {:?} cost {:.4} residual {:.4} jerk {:.4} iterations {} max violation {:.2e} contact drift {:.4} m knots {} vars {} in {:.2} s, {} frames\n  durations {:.2?}\n  {}",
-            r.converged,
-            r.start.name(),
-            r.attempts,
-            r.status,
-            r.cost,
-            r.residual,
-            r.jerk,
-            r.iterations,
-            r.max_violation,
-            r.contact_drift,
-            r.knots,
-            r.variables,
-            r.solve_time,
-            r.trajectory.frames.len(),
-            r.durations,
-            r.feedback
-        ),
+        Ok(r) => {
+            report(&r);
+            palm_turns(&task, &plan, &model, &r);
+        }
         Err(e) => eprintln!("to: {e:?}"),
+    }
+}
+
+/// The report's verdict and figures.
+fn report(r: &solver::to::Report) {
+    eprintln!(
+        "to: converged {} from the {} start ({} attempts) status {:?} cost {:.4} residual {:.4} jerk {:.4} iterations {} max violation {:.2e} contact drift {:.4} m knots {} vars {} in {:.2} s, {} frames\n  durations {:.2?}\n  {}",
+        r.converged,
+        r.start.name(),
+        r.attempts,
+        r.status,
+        r.cost,
+        r.residual,
+        r.jerk,
+        r.iterations,
+        r.max_violation,
+        r.contact_drift,
+        r.knots,
+        r.variables,
+        r.solve_time,
+        r.trajectory.frames.len(),
+        r.durations,
+        r.feedback
+    );
+}
+
+/// Over each run of 50 Hz frames in which a palm holds one contact, how far the palm turns
+/// about its face normal and how far its point moves, both in the frame of what it touches:
+/// a palm is a point contact, so nothing holds the turn.
+fn palm_turns(task: &Task, plan: &ContactPlan, model: &robots::Model, r: &solver::to::Report) {
+    let tr = &r.trajectory;
+    let pose = |p: [f64; 3], q: [f64; 4]| {
+        let rot = unit_quaternion_wxyz(q).to_rotation_matrix().into_inner();
+        Se3::new(rot, Vec3::new(p[0], p[1], p[2]))
+    };
+    for (c, ch) in task.scene.channels.iter().enumerate() {
+        let Some(frame) = model.contact_for_channel(&ch.name) else {
+            continue;
+        };
+        let body_name = &model.body_name[frame.body];
+        let body = tr.body_names.iter().position(|n| n == body_name);
+        let (ChannelKind::Ee, Some(body)) = (ch.kind, body) else {
+            continue;
+        };
+        let value = |i: usize| plan.modes[tr.frames[i].mode].values[c];
+        let mut i = 0;
+        while i < tr.frames.len() {
+            let mut j = i;
+            while j + 1 < tr.frames.len() && value(j + 1) == value(i) {
+                j += 1;
+            }
+            if let Some(f) = value(i).env_id().and_then(|e| task.scene.feature(e)) {
+                let holder = &task.scene.objects[f.object].name;
+                let slot = tr.object_names.iter().position(|n| n == holder);
+                let local = |k: usize| {
+                    let fr = &tr.frames[k];
+                    let h = slot.map_or(Se3::IDENTITY, |s| {
+                        pose(fr.object_pos[s], fr.object_quat_wxyz[s])
+                    });
+                    let b = pose(fr.body_pos[body], fr.body_quat_wxyz[body]);
+                    h.inverse().compose(&frame.world_pose(&b))
+                };
+                let first = local(i);
+                let (mut turn, mut moved) = (0.0f64, 0.0f64);
+                for k in i..=j {
+                    let p = local(k);
+                    // With the normals (z) aligned, the relative rotation is one about z.
+                    let rel = first.rot.transpose() * p.rot;
+                    turn = turn.max(rel[(1, 0)].atan2(rel[(0, 0)]).abs());
+                    moved = moved.max((p.trans - first.trans).norm());
+                }
+                eprintln!(
+                    "  {} on {holder}, modes {} to {} ({} frames): turns {turn:.3} rad, its point moves {moved:.4} m",
+                    ch.name,
+                    tr.frames[i].mode,
+                    tr.frames[j].mode,
+                    j - i + 1
+                );
+            }
+            i = j + 1;
+        }
     }
 }
