@@ -163,8 +163,8 @@ fn verify(id: &str, plan: &ContactPlan, r: &Report) {
             let obj = &scene.objects[f.object];
             // The face at this knot: fixed objects as in the scene, movable ones where the
             // knot puts them.
-            let (offset, yaw) = match knot.objects.iter().find(|(n, _)| *n == obj.name) {
-                Some((_, p)) => (
+            let (offset, yaw) = match pose_at(knot, &obj.name) {
+                Some(p) => (
                     Vec3::new(p[0] - obj.xyz[0], p[1] - obj.xyz[1], p[2] - obj.xyz[2]),
                     p[3],
                 ),
@@ -203,11 +203,7 @@ fn verify(id: &str, plan: &ContactPlan, r: &Report) {
                     }
                 }
                 ChannelKind::Object(o) => {
-                    let (_, p) = knot
-                        .objects
-                        .iter()
-                        .find(|(n, _)| *n == ch.name)
-                        .expect("object pose");
+                    let p = pose_at(knot, &ch.name).expect("object pose");
                     let h = scene.objects[o].shape.half_extents();
                     let bottom = Vec3::new(p[0], p[1], p[2] - h[2] - scenes::scene::REST_GAP);
                     assert!(
@@ -247,6 +243,11 @@ fn verify(id: &str, plan: &ContactPlan, r: &Report) {
     }
 }
 
+/// The pose (x, y, z, yaw) a knot gives the movable object `name`, if it is one.
+fn pose_at<'k>(knot: &'k KnotOut, name: &str) -> Option<&'k [f64; 4]> {
+    knot.objects.iter().find(|(n, _)| n == name).map(|(_, p)| p)
+}
+
 /// Poses of every scene object at a knot: movable ones where the knot puts them, fixed ones
 /// as in the scene, a floor as the 10 cm slab under its top.
 fn object_poses(scene: &scenes::Scene, knot: &KnotOut) -> Vec<(Collidable, Se3)> {
@@ -257,8 +258,8 @@ fn object_poses(scene: &scenes::Scene, knot: &KnotOut) -> Vec<(Collidable, Se3)>
             let h = o.shape.half_extents();
             let floor = h[2] <= 0.0;
             let half = Vec3::new(h[0], h[1], if floor { 0.05 } else { h[2] });
-            let pose = match knot.objects.iter().find(|(n, _)| *n == o.name) {
-                Some((_, p)) => solver::ik::problem::object_pose(p),
+            let pose = match pose_at(knot, &o.name) {
+                Some(p) => solver::ik::problem::object_pose(p),
                 None => {
                     let dz = if floor { 0.05 } else { 0.0 };
                     let c = Vec3::new(o.xyz[0], o.xyz[1], o.xyz[2] - dz);
@@ -410,18 +411,11 @@ fn drifts(model: &robots::Model, scene: &scenes::Scene, plan: &ContactPlan, r: &
         let mut poses: Vec<Se3> = Vec::new();
         for &k in &phase.knots {
             let knot = &r.knots[k];
-            let holder = match knot.objects.iter().find(|(n, _)| n == holder_name) {
-                Some((_, p)) => solver::ik::problem::object_pose(p),
-                None => Se3::IDENTITY,
-            };
+            let holder =
+                pose_at(knot, holder_name).map_or(Se3::IDENTITY, solver::ik::problem::object_pose);
             let world = match ch.kind {
                 ChannelKind::Object(_) => {
-                    let (_, p) = knot
-                        .objects
-                        .iter()
-                        .find(|(n, _)| *n == ch.name)
-                        .expect("object pose");
-                    solver::ik::problem::object_pose(p)
+                    solver::ik::problem::object_pose(pose_at(knot, &ch.name).expect("object pose"))
                 }
                 ChannelKind::Sole | ChannelKind::Ee => {
                     robots::forward_kinematics(model, &mut data, &knot.q);
