@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use robots::spatial::{Se3, Vec3};
 use scenes::program::{Limits, evaluate};
 use scenes::{ContactPlan, SceneLibrary, Task, TaskId};
-use solver::to::{Report, Settings, StartUsed};
+use solver::to::{Report, Settings, Start, StartUsed};
 
 fn task(id: &str) -> Task {
     SceneLibrary::builtin()
@@ -542,11 +542,22 @@ fn lifting_the_box_converges_and_its_physics_holds() {
 /// support ends, inside it (the goal's discrete part). Each object's distance from the goal's
 /// point, if it has one (a terminal cost, not a constraint), is printed.
 fn whole_plan(id: &str, file: &str, modes: usize, rests: &[(&str, &str)]) -> Report {
+    whole_plan_with(id, file, modes, rests, &Settings::default())
+}
+
+/// [`whole_plan`] with other TO settings than the defaults.
+fn whole_plan_with(
+    id: &str,
+    file: &str,
+    modes: usize,
+    rests: &[(&str, &str)],
+    settings: &Settings,
+) -> Report {
     let t = task(id);
     let model = robots::g1::model();
     let p = plan(&t, file, usize::MAX);
     assert_eq!(p.modes.len(), modes);
-    let r = optimize(&t, &p, &model);
+    let r = optimize_with(&t, &p, &model, settings);
     reevaluate(&t, &p, &model, &r);
     let last = r.trajectory.frames.last().expect("frames");
     let slot = |name: &str| {
@@ -696,16 +707,23 @@ fn the_banana_grasped_from_atop_the_box_converges_and_its_physics_holds() {
 /// A whole reference plan: four steps in, the grasp low under the table top, the lift, three
 /// steps back pulling the box out, the place on the table top and the release (19 modes).
 /// From the balanced start it ends infeasible (the right sole 4.7 mm off at mode 16 after
-/// 100 iterations), so the default start falls back to the check's knots, which converge.
+/// 100 iterations) and the default start falls back to the check's knots, which converge.
+/// The test starts from those knots: the climb's test covers the fallback, and the failing
+/// first solve was the longest part of CI's longest test.
 #[test]
 fn the_box_from_under_the_table_converges_and_its_physics_holds() {
-    whole_plan_from(
+    let settings = Settings {
+        start: Start::Check,
+        ..Settings::default()
+    };
+    let r = whole_plan_with(
         "under_table_pick_place/default/box_from_under_table",
         "under_table_pick_place.py",
         19,
         &[("box", "table_top")],
-        (StartUsed::Check, 2),
+        &settings,
     );
+    assert_eq!((r.start, r.attempts), (StartUsed::Check, 1));
 }
 
 /// A whole reference plan: three steps to box_b, the grasp, the lift, three steps, the place
