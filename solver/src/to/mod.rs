@@ -459,13 +459,6 @@ pub fn optimize(
     settings: &Settings,
 ) -> Result<Report, ToError> {
     let t0 = Instant::now();
-    let (margin, fallback) = match settings.start {
-        Start::Check => (None, false),
-        Start::Balanced(m) => (Some(m), false),
-        Start::BalancedThenCheck(m) => (Some(m), true),
-    };
-    let balanced =
-        margin.and_then(|m| ik::balanced(scene, model, plan, &ik::Settings::default(), m));
     // The check's knots as the whole-plan solve finds them, on which the TO was tuned (from
     // the sequential pass's, PPP2's first step does not converge), or the report given when
     // that solve finds the plan infeasible.
@@ -473,28 +466,45 @@ pub fn optimize(
         let w = ik::check_whole_plan(scene, model, plan, &ik::Settings::default());
         if w.feasible { w } else { ik.clone() }
     };
-    let (first, used) = match balanced.clone() {
-        Some(b) => (b, StartUsed::Balanced),
-        None => (whole(), StartUsed::Check),
-    };
-    let mut report = solve_from(scene, model, plan, targets, &first, settings, used)?;
-    if fallback && balanced.is_some() && !report.converged {
-        // The check's own knots: where the balanced start fails, they may not. When neither
-        // converges the report is theirs, whose feedback follows the check's knots.
-        let check = whole();
-        report = solve_from(
-            scene,
-            model,
-            plan,
-            targets,
-            &check,
-            settings,
-            StartUsed::Check,
-        )?;
-        report.attempts = 2;
-    }
+    let (mut report, attempts) = run_attempts(
+        settings.start,
+        |m| ik::balanced(scene, model, plan, &ik::Settings::default(), m),
+        whole,
+        |knots, used| solve_from(scene, model, plan, targets, knots, settings, used),
+        |r| r.converged,
+    )?;
+    report.attempts = attempts;
     report.solve_time = t0.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// The solves `start` asks for, in order, and how many ran. The first is from the balanced
+/// knots when the start has a margin and `balanced(margin)` finds them, else from `whole()`'s;
+/// [`Start::BalancedThenCheck`] runs a second from `whole()`'s when the first, from the
+/// balanced knots, did not converge. Generic so that its tests count the solves without
+/// running any.
+fn run_attempts<K, R, E>(
+    start: Start,
+    balanced: impl FnOnce(f64) -> Option<K>,
+    whole: impl Fn() -> K,
+    mut solve: impl FnMut(&K, StartUsed) -> Result<R, E>,
+    converged: impl Fn(&R) -> bool,
+) -> Result<(R, usize), E> {
+    let (margin, fallback) = match start {
+        Start::Check => (None, false),
+        Start::Balanced(m) => (Some(m), false),
+        Start::BalancedThenCheck(m) => (Some(m), true),
+    };
+    let Some(knots) = margin.and_then(balanced) else {
+        return Ok((solve(&whole(), StartUsed::Check)?, 1));
+    };
+    let first = solve(&knots, StartUsed::Balanced)?;
+    if !fallback || converged(&first) {
+        return Ok((first, 1));
+    }
+    // The check's own knots: where the balanced start fails, they may not. When neither
+    // converges the report is theirs, whose feedback follows the check's knots.
+    Ok((solve(&whole(), StartUsed::Check)?, 2))
 }
 
 /// One SQP solve of `plan` from the knots of `ik`.
@@ -626,4 +636,104 @@ fn knot_solutions(p: &Problem, st: &problem::State) -> Vec<KnotSolution> {
             }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The solves [`run_attempts`] makes for `start`, as (knots, start) pairs, with the
+    /// balanced check finding knots or not and each solve converging or not as given, and
+    /// what it returns.
+    fn attempts(
+        start: Start,
+        balanced_found: bool,
+        converges: &[bool],
+    ) -> (Vec<(&'static str, StartUsed)>, (StartUsed, usize)) {
+        let mut calls = Vec::new();
+        let mut margins = Vec::new();
+        let out = run_attempts::<_, _, ()>(
+            start,
+            |m| {
+                margins.push(m);
+                balanced_found.then_some("balanced")
+            },
+            || "whole",
+            |k, used| {
+                calls.push((*k, used));
+                Ok((used, converges[calls.len() - 1]))
+            },
+            |r| r.1,
+        )
+        .expect("no solve fails");
+        let expected_margins: Vec<f64> = match start {
+            Start::Check => vec![],
+            Start::Balanced(m) | Start::BalancedThenCheck(m) => vec![m],
+        };
+        assert_eq!(
+            margins, expected_margins,
+            "the margin reaches the balanced check"
+        );
+        (calls, (out.0.0, out.1))
+    }
+
+    #[test]
+    fn the_check_start_solves_once_from_the_check_knots() {
+        let (calls, out) = attempts(Start::Check, true, &[false]);
+        assert_eq!(calls, [("whole", StartUsed::Check)]);
+        assert_eq!(out, (StartUsed::Check, 1));
+    }
+
+    #[test]
+    fn the_balanced_start_keeps_its_answer_even_when_it_fails() {
+        let (calls, out) = attempts(Start::Balanced(0.02), true, &[false]);
+        assert_eq!(calls, [("balanced", StartUsed::Balanced)]);
+        assert_eq!(out, (StartUsed::Balanced, 1));
+    }
+
+    #[test]
+    fn a_start_without_balanced_knots_solves_from_the_check_knots() {
+        for start in [Start::Balanced(0.03), Start::BalancedThenCheck(0.01)] {
+            let (calls, out) = attempts(start, false, &[false]);
+            assert_eq!(calls, [("whole", StartUsed::Check)], "{start:?}");
+            assert_eq!(out, (StartUsed::Check, 1), "{start:?}");
+        }
+    }
+
+    #[test]
+    fn the_default_start_falls_back_to_the_check_knots_only_when_the_balanced_solve_fails() {
+        let start = Settings::default().start;
+        assert!(matches!(start, Start::BalancedThenCheck(_)), "{start:?}");
+        let (calls, out) = attempts(start, true, &[true]);
+        assert_eq!(calls, [("balanced", StartUsed::Balanced)]);
+        assert_eq!(out, (StartUsed::Balanced, 1));
+        for second in [true, false] {
+            let (calls, out) = attempts(start, true, &[false, second]);
+            assert_eq!(
+                calls,
+                [
+                    ("balanced", StartUsed::Balanced),
+                    ("whole", StartUsed::Check)
+                ]
+            );
+            assert_eq!(out, (StartUsed::Check, 2));
+        }
+    }
+
+    #[test]
+    fn a_failing_solve_ends_the_attempts_with_its_error() {
+        let mut solves = 0;
+        let out = run_attempts(
+            Start::BalancedThenCheck(0.02),
+            |_| Some(()),
+            || (),
+            |_, _| {
+                solves += 1;
+                Err::<bool, _>("setup")
+            },
+            |&c| c,
+        );
+        assert_eq!(out, Err("setup"));
+        assert_eq!(solves, 1);
+    }
 }

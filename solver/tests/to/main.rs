@@ -598,9 +598,21 @@ fn whole_plan_with(
     r
 }
 
-/// [`whole_plan`], which must answer from `start` after `attempts` solves: `(Balanced, 1)`
-/// when the balanced start converges, `(Check, 2)` when it fails and the check's knots
-/// converge.
+/// [`whole_plan`] from the check's knots ([`Start::Check`]): for the plans whose balanced start
+/// does not converge, where the default start's first solve only fails before this one runs
+/// (the same knots, the same settings: `to::optimize`).
+fn whole_plan_from_check(id: &str, file: &str, modes: usize, rests: &[(&str, &str)]) -> Report {
+    let settings = Settings {
+        start: Start::Check,
+        ..Settings::default()
+    };
+    let r = whole_plan_with(id, file, modes, rests, &settings);
+    assert_eq!((r.start, r.attempts), (StartUsed::Check, 1));
+    r
+}
+
+/// [`whole_plan`], which must answer from `start` after `attempts` solves (`(Balanced, 1)`:
+/// the balanced start converges).
 fn whole_plan_from(
     id: &str,
     file: &str,
@@ -675,15 +687,16 @@ fn the_step_up_onto_table_short_carrying_the_box_converges_and_its_physics_holds
 /// table top and the release (15 modes, 61 knots). Its earlier version set the box on the
 /// table first and climbed with both palms on the table top, and its TO ended infeasible
 /// with a palm off the top where the palms went down. Carried up as in PPP2 it converges
-/// from the check's knots after the balanced start fails.
+/// from the check's knots; from the balanced start it does not (100 iterations), and the
+/// default start falls back to the check's knots. The test starts from those knots, as the
+/// under-table plan's does: `to::run_attempts`'s tests cover the fallback.
 #[test]
 fn the_climb_onto_the_table_carrying_the_box_converges_and_its_physics_holds() {
-    whole_plan_from(
+    whole_plan_from_check(
         "climb_table_box/default/on_table_with_box",
         "climb_table_box.py",
         15,
         &[("box", "table")],
-        (StartUsed::Check, 2),
     );
 }
 
@@ -708,22 +721,16 @@ fn the_banana_grasped_from_atop_the_box_converges_and_its_physics_holds() {
 /// steps back pulling the box out, the place on the table top and the release (19 modes).
 /// From the balanced start it ends infeasible (the right sole 4.7 mm off at mode 16 after
 /// 100 iterations) and the default start falls back to the check's knots, which converge.
-/// The test starts from those knots: the climb's test covers the fallback, and the failing
-/// first solve was the longest part of CI's longest test.
+/// The test starts from those knots: the failing first solve was the longest part of CI's
+/// longest test.
 #[test]
 fn the_box_from_under_the_table_converges_and_its_physics_holds() {
-    let settings = Settings {
-        start: Start::Check,
-        ..Settings::default()
-    };
-    let r = whole_plan_with(
+    whole_plan_from_check(
         "under_table_pick_place/default/box_from_under_table",
         "under_table_pick_place.py",
         19,
         &[("box", "table_top")],
-        &settings,
     );
-    assert_eq!((r.start, r.attempts), (StartUsed::Check, 1));
 }
 
 /// A whole reference plan: three steps to box_b, the grasp, the lift, three steps, the place
