@@ -611,17 +611,15 @@ fn whole_plan_from_check(id: &str, file: &str, modes: usize, rests: &[(&str, &st
     r
 }
 
-/// [`whole_plan`], which must answer from `start` after `attempts` solves (`(Balanced, 1)`:
-/// the balanced start converges).
-fn whole_plan_from(
-    id: &str,
-    file: &str,
-    modes: usize,
-    rests: &[(&str, &str)],
-    start: (StartUsed, usize),
-) -> Report {
+/// [`whole_plan`] with the default start, which must answer from the balanced start in one
+/// solve.
+fn whole_plan_from_balanced(id: &str, file: &str, modes: usize, rests: &[(&str, &str)]) -> Report {
     let r = whole_plan(id, file, modes, rests);
-    assert_eq!((r.start, r.attempts), start, "the start that answered");
+    assert_eq!(
+        (r.start, r.attempts),
+        (StartUsed::Balanced, 1),
+        "the start that answered"
+    );
     r
 }
 
@@ -643,12 +641,11 @@ fn the_long_carry_converges_and_its_physics_holds() {
 /// from the balanced start, 351 s release.
 #[test]
 fn the_way_through_the_clutter_converges_and_its_physics_holds() {
-    whole_plan_from(
+    whole_plan_from_balanced(
         "move_through_clutter/default/reach_exit",
         "move_through_clutter.py",
         41,
         &[("box_1", "wall_left"), ("box_2", "wall_right")],
-        (StartUsed::Balanced, 1),
     );
 }
 
@@ -673,12 +670,11 @@ fn the_step_up_carrying_the_box_converges_and_its_physics_holds() {
 /// balanced start.
 #[test]
 fn the_step_up_onto_table_short_carrying_the_box_converges_and_its_physics_holds() {
-    whole_plan_from(
+    whole_plan_from_balanced(
         "parkour_pick_place_2/default/place_box_on_table",
         "parkour_pick_place_2.py",
         17,
         &[("white_box", "table_tall")],
-        (StartUsed::Balanced, 1),
     );
 }
 
@@ -708,12 +704,11 @@ fn the_climb_onto_the_table_carrying_the_box_converges_and_its_physics_holds() {
 /// release), the left palm 3.6 cm off the box top in mode 21.
 #[test]
 fn the_banana_grasped_from_atop_the_box_converges_and_its_physics_holds() {
-    whole_plan_from(
+    whole_plan_from_balanced(
         "banana/default/grasp_banana",
         "banana.py",
         27,
         &[("box", "table")],
-        (StartUsed::Balanced, 1),
     );
 }
 
@@ -740,12 +735,11 @@ fn the_box_from_under_the_table_converges_and_its_physics_holds() {
 /// 939 s in the test build.
 #[test]
 fn the_tower_of_three_boxes_converges_from_a_balanced_start_and_its_physics_holds() {
-    whole_plan_from(
+    whole_plan_from_balanced(
         "box_stacking/default/stack_three",
         "box_stacking.py",
         33,
         &[("box_b", "box_a"), ("box_c", "box_b")],
-        (StartUsed::Balanced, 1),
     );
 }
 
