@@ -16,7 +16,12 @@ fn main() {
         eprintln!("to_plan: {what}");
         std::process::exit(2);
     };
-    let lib = SceneLibrary::builtin().unwrap_or_else(|e| fail(format!("scenes: {e}")));
+    // SCENES=DIR adds a scene directory to the builtin scenes (as `--scenes` does).
+    let lib = match std::env::var_os("SCENES") {
+        Some(dir) => SceneLibrary::with_dirs(&[dir]),
+        None => SceneLibrary::builtin(),
+    }
+    .unwrap_or_else(|e| fail(format!("scenes: {e}")));
     let tid = TaskId::parse(id).unwrap_or_else(|e| fail(format!("task {id}: {e}")));
     let task = lib
         .task(&tid)

@@ -99,6 +99,11 @@ pub struct Settings {
     /// Iterations over which the violation, summed and largest, must fall by a tenth or the
     /// solve counts as stalled (ρ then grows, or the solve ends at `rho_max`).
     pub progress_window: usize,
+    /// End a restoration whose violation creeps (over `progress_window`) as infeasible
+    /// instead of raising ρ. While restoring, the merit is ρ·violation alone: a higher ρ
+    /// scales the QP and the merit together, so the raise only resets the damping. For a
+    /// solve that another follows when it fails (the TO's balanced start).
+    pub end_creeping_restoration: bool,
 }
 
 impl Default for Settings {
@@ -115,6 +120,7 @@ impl Default for Settings {
             active_set: false,
             trust: None,
             progress_window: WINDOW,
+            end_creeping_restoration: false,
         }
     }
 }
@@ -522,7 +528,10 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
                 status = Status::Feasible;
                 break;
             }
-            if rho >= settings.rho_max {
+            let restoring = settings.optimality.is_none() && max_violation(&rows) < RESTORE;
+            if rho >= settings.rho_max
+                || (creeping && restoring && settings.end_creeping_restoration)
+            {
                 status = Status::Infeasible;
                 break;
             }
@@ -695,6 +704,75 @@ mod tests {
         }
         fn name(&self) -> &'static str {
             "bowl"
+        }
+    }
+
+    /// One equality row `0.01 (1 + 1/(1 + x))`, met nowhere: its violation falls toward 0.01
+    /// ever more slowly, inside the restoration's band from the start.
+    struct Floor;
+
+    impl Nlp for Floor {
+        type State = Vec<f64>;
+        fn n(&self) -> usize {
+            1
+        }
+        fn linearize(&self, s: &Vec<f64>) -> (Vec<Row>, Vec<Square>) {
+            let r = 1.0 / (1.0 + s[0]);
+            let row = Row {
+                value: 0.01 * (1.0 + r),
+                jac: vec![(0, -0.01 * r * r)],
+                eq: true,
+                label: Label {
+                    knot: 0,
+                    channel: None,
+                    env_id: None,
+                    what: What::Reach,
+                },
+            };
+            (vec![row], vec![])
+        }
+        fn step(&self, s: &Vec<f64>, d: &[f64], scale: f64) -> Vec<f64> {
+            vec![s[0] + scale * d[0]]
+        }
+        fn bounds(&self, _: &Vec<f64>, _: &mut Qp) {}
+        fn name(&self) -> &'static str {
+            "floor"
+        }
+    }
+
+    /// A restoration that creeps raises ρ to its cap before it ends; with
+    /// `end_creeping_restoration` it ends at its first creeping window.
+    #[test]
+    fn a_creeping_restoration_ends_at_its_first_window_when_asked() {
+        let base = Settings::default();
+        let full = solve(&Floor, vec![0.0], &base);
+        let settings = Settings {
+            end_creeping_restoration: true,
+            ..base.clone()
+        };
+        let ended = solve(&Floor, vec![0.0], &settings);
+        assert_eq!(full.status, Status::Infeasible);
+        assert_eq!(ended.status, Status::Infeasible);
+        // The first window compares with the start, where the violation was 0.02.
+        assert!(
+            ended.info.iterations <= 2 * WINDOW,
+            "{} iterations",
+            ended.info.iterations
+        );
+        // Without it ρ rises to its cap (500 to 5e4), where the next creeping window ends it.
+        assert!(
+            full.info.iterations >= ended.info.iterations + WINDOW,
+            "{} against {}",
+            full.info.iterations,
+            ended.info.iterations
+        );
+        // Both stop on the floor, not short of it.
+        for out in [&full, &ended] {
+            assert!(
+                out.info.max_violation < 0.0101,
+                "{}",
+                out.info.max_violation
+            );
         }
     }
 

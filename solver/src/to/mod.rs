@@ -470,7 +470,7 @@ pub fn optimize(
         settings.start,
         |m| ik::balanced(scene, model, plan, &ik::Settings::default(), m),
         whole,
-        |knots, used| solve_from(scene, model, plan, targets, knots, settings, used),
+        |knots, used, last| solve_from(scene, model, plan, targets, knots, settings, used, last),
         |r| r.converged,
     )?;
     report.attempts = attempts;
@@ -481,13 +481,14 @@ pub fn optimize(
 /// The solves `start` asks for, in order, and how many ran. The first is from the balanced
 /// knots when the start has a margin and `balanced(margin)` finds them, else from `whole()`'s;
 /// [`Start::BalancedThenCheck`] runs a second from `whole()`'s when the first, from the
-/// balanced knots, did not converge. Generic so that its tests count the solves without
+/// balanced knots, did not converge. `solve` is told whether its answer is the last (no
+/// second solve follows its failure). Generic so that its tests count the solves without
 /// running any.
 fn run_attempts<K, R, E>(
     start: Start,
     balanced: impl FnOnce(f64) -> Option<K>,
     whole: impl Fn() -> K,
-    mut solve: impl FnMut(&K, StartUsed) -> Result<R, E>,
+    mut solve: impl FnMut(&K, StartUsed, bool) -> Result<R, E>,
     converged: impl Fn(&R) -> bool,
 ) -> Result<(R, usize), E> {
     let (margin, fallback) = match start {
@@ -496,18 +497,20 @@ fn run_attempts<K, R, E>(
         Start::BalancedThenCheck(m) => (Some(m), true),
     };
     let Some(knots) = margin.and_then(balanced) else {
-        return Ok((solve(&whole(), StartUsed::Check)?, 1));
+        return Ok((solve(&whole(), StartUsed::Check, true)?, 1));
     };
-    let first = solve(&knots, StartUsed::Balanced)?;
+    let first = solve(&knots, StartUsed::Balanced, !fallback)?;
     if !fallback || converged(&first) {
         return Ok((first, 1));
     }
     // The check's own knots: where the balanced start fails, they may not. When neither
     // converges the report is theirs, whose feedback follows the check's knots.
-    Ok((solve(&whole(), StartUsed::Check)?, 2))
+    Ok((solve(&whole(), StartUsed::Check, true)?, 2))
 }
 
-/// One SQP solve of `plan` from the knots of `ik`.
+/// One SQP solve of `plan` from the knots of `ik`; `last` when no other solve follows its
+/// failure.
+#[allow(clippy::too_many_arguments)]
 fn solve_from(
     scene: &Scene,
     model: &Model,
@@ -516,10 +519,17 @@ fn solve_from(
     ik: &ik::Report,
     settings: &Settings,
     start: StartUsed,
+    last: bool,
 ) -> Result<Report, ToError> {
     let t0 = Instant::now();
     let (p, st) = setup(scene, model, plan, targets, ik, settings)?;
-    let out = sqp::solve(&p, st, &settings.sqp);
+    // A solve with a fallback gives up once its restoration creeps: on the step scene the
+    // balanced start's sat at 4.7 mm from its 5th iteration to its 45th, ρ raised thrice.
+    let sqp_settings = sqp::Settings {
+        end_creeping_restoration: settings.sqp.end_creeping_restoration || !last,
+        ..settings.sqp.clone()
+    };
+    let out = sqp::solve(&p, st, &sqp_settings);
     let (rows, _) = sqp::Nlp::values(&p, &out.state).unwrap_or_default();
     let residual = p.residual(&rows);
     let jerk = p.jerk(&out.state);
@@ -642,14 +652,17 @@ fn knot_solutions(p: &Problem, st: &problem::State) -> Vec<KnotSolution> {
 mod tests {
     use super::*;
 
-    /// The solves [`run_attempts`] makes for `start`, as (knots, start) pairs, with the
+    /// A solve as a test records it: the knots' name, the start, and whether it is the last.
+    type Call = (&'static str, StartUsed, bool);
+
+    /// The solves [`run_attempts`] makes for `start`, as (knots, start, last) triples, with the
     /// balanced check finding knots or not and each solve converging or not as given, and
     /// what it returns.
     fn attempts(
         start: Start,
         balanced_found: bool,
         converges: &[bool],
-    ) -> (Vec<(&'static str, StartUsed)>, (StartUsed, usize)) {
+    ) -> (Vec<Call>, (StartUsed, usize)) {
         let mut calls = Vec::new();
         let mut margins = Vec::new();
         let out = run_attempts::<_, _, ()>(
@@ -659,8 +672,8 @@ mod tests {
                 balanced_found.then_some("balanced")
             },
             || "whole",
-            |k, used| {
-                calls.push((*k, used));
+            |k, used, last| {
+                calls.push((*k, used, last));
                 Ok((used, converges[calls.len() - 1]))
             },
             |r| r.1,
@@ -680,14 +693,14 @@ mod tests {
     #[test]
     fn the_check_start_solves_once_from_the_check_knots() {
         let (calls, out) = attempts(Start::Check, true, &[false]);
-        assert_eq!(calls, [("whole", StartUsed::Check)]);
+        assert_eq!(calls, [("whole", StartUsed::Check, true)]);
         assert_eq!(out, (StartUsed::Check, 1));
     }
 
     #[test]
     fn the_balanced_start_keeps_its_answer_even_when_it_fails() {
         let (calls, out) = attempts(Start::Balanced(0.02), true, &[false]);
-        assert_eq!(calls, [("balanced", StartUsed::Balanced)]);
+        assert_eq!(calls, [("balanced", StartUsed::Balanced, true)]);
         assert_eq!(out, (StartUsed::Balanced, 1));
     }
 
@@ -695,7 +708,7 @@ mod tests {
     fn a_start_without_balanced_knots_solves_from_the_check_knots() {
         for start in [Start::Balanced(0.03), Start::BalancedThenCheck(0.01)] {
             let (calls, out) = attempts(start, false, &[false]);
-            assert_eq!(calls, [("whole", StartUsed::Check)], "{start:?}");
+            assert_eq!(calls, [("whole", StartUsed::Check, true)], "{start:?}");
             assert_eq!(out, (StartUsed::Check, 1), "{start:?}");
         }
     }
@@ -704,16 +717,17 @@ mod tests {
     fn the_default_start_falls_back_to_the_check_knots_only_when_the_balanced_solve_fails() {
         let start = Settings::default().start;
         assert!(matches!(start, Start::BalancedThenCheck(_)), "{start:?}");
+        // The balanced solve is not the last: a failure falls back.
         let (calls, out) = attempts(start, true, &[true]);
-        assert_eq!(calls, [("balanced", StartUsed::Balanced)]);
+        assert_eq!(calls, [("balanced", StartUsed::Balanced, false)]);
         assert_eq!(out, (StartUsed::Balanced, 1));
         for second in [true, false] {
             let (calls, out) = attempts(start, true, &[false, second]);
             assert_eq!(
                 calls,
                 [
-                    ("balanced", StartUsed::Balanced),
-                    ("whole", StartUsed::Check)
+                    ("balanced", StartUsed::Balanced, false),
+                    ("whole", StartUsed::Check, true)
                 ]
             );
             assert_eq!(out, (StartUsed::Check, 2));
@@ -727,7 +741,7 @@ mod tests {
             Start::BalancedThenCheck(0.02),
             |_| Some(()),
             || (),
-            |_, _| {
+            |_, _, _| {
                 solves += 1;
                 Err::<bool, _>("setup")
             },
