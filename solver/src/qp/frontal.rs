@@ -194,67 +194,108 @@ impl Symbolic {
     }
 }
 
-/// A factor: per group the unit-lower `L11` with `D` on its diagonal, and `L21`.
+/// A factor: per group the unit-lower `L11` with `D` on its diagonal, and `L21`; and the
+/// buffers that [`refactor`] fills again instead of allocating.
 pub struct Factor {
     l11: Vec<Mat<f64>>,
     l21: Vec<Mat<f64>>,
     /// Pivots replaced by the dynamic regularisation.
     pub regularized: usize,
+    /// The dense front, laid out as a fresh `Mat` of its shape would be (see [`front_view`]).
+    front: Vec<f64>,
+    /// The update a group passes to the next.
+    carry: Mat<f64>,
+    /// faer's scratch for the LDLᵀ of a group, and the widest group it serves.
+    mem: MemBuffer,
+    mem_for: usize,
+    /// Each position's row in the current front.
+    loc: Vec<usize>,
 }
 
 /// Factors the matrix with `values` (aligned with the symbolic entries); `positive[u]` says
 /// whether unknown `u`'s pivot is expected positive. Pivots below `eps` in the expected
 /// direction are replaced by `±delta`.
 pub fn factor(sym: &Symbolic, values: &[f64], positive: &[bool], delta: f64, eps: f64) -> Factor {
+    let mut out = Factor {
+        l11: Vec::new(),
+        l21: Vec::new(),
+        regularized: 0,
+        front: Vec::new(),
+        carry: Mat::new(),
+        mem: MemBuffer::new(faer::dyn_stack::StackReq::empty()),
+        mem_for: 0,
+        loc: Vec::new(),
+    };
+    refactor(&mut out, sym, values, positive, delta, eps);
+    out
+}
+
+/// [`factor`] into `out`, reusing its buffers: an interior point factors the same pattern
+/// at every iteration, and fresh fronts of a TO's knots (up to a megabyte each) cost page
+/// faults each time. The result is the same to the bit.
+pub fn refactor(
+    out: &mut Factor,
+    sym: &Symbolic,
+    values: &[f64],
+    positive: &[bool],
+    delta: f64,
+    eps: f64,
+) {
     let n = sym.unknown.len();
     let signs: Vec<i8> = (0..n)
         .map(|p| if positive[sym.unknown[p]] { 1 } else { -1 })
         .collect();
-    let mut loc = vec![usize::MAX; n];
-    let mut carry: Option<(Vec<usize>, Mat<f64>)> = None;
-    let mut out = Factor {
-        l11: Vec::with_capacity(sym.groups.len()),
-        l21: Vec::with_capacity(sym.groups.len()),
-        regularized: 0,
-    };
-    for g in &sym.groups {
+    out.loc.clear();
+    out.loc.resize(n, usize::MAX);
+    let groups = sym.groups.len();
+    out.l11.resize_with(groups, Mat::new);
+    out.l21.resize_with(groups, Mat::new);
+    out.regularized = 0;
+    let widest = sym.groups.iter().map(|g| g.len).max().unwrap_or(0);
+    if out.mem_for < widest {
+        out.mem = MemBuffer::new(cholesky_in_place_scratch::<f64>(
+            widest,
+            Par::Seq,
+            Default::default(),
+        ));
+        out.mem_for = widest;
+    }
+    let mut carried: Option<&[usize]> = None;
+    for (gi, g) in sym.groups.iter().enumerate() {
         let (a, u) = (g.len, g.update.len());
         for i in 0..a {
-            loc[g.start + i] = i;
+            out.loc[g.start + i] = i;
         }
         for (j, &p) in g.update.iter().enumerate() {
-            loc[p] = a + j;
+            out.loc[p] = a + j;
         }
-        let mut front = Mat::<f64>::zeros(a + u, a + u);
+        let mut front = front_view(&mut out.front, a + u);
+        front.fill(0.0);
         for c in g.start..g.start + a {
             for k in sym.col[c]..sym.col[c + 1] {
-                front[(loc[sym.row[k]], c - g.start)] += values[k];
+                front[(out.loc[sym.row[k]], c - g.start)] += values[k];
             }
         }
-        if let Some((idx, s)) = carry.take() {
+        if let Some(idx) = carried.take() {
+            let s = &out.carry;
             for (jb, &pb) in idx.iter().enumerate() {
-                let cb = loc[pb];
+                let cb = out.loc[pb];
                 for (ja, &pa) in idx.iter().enumerate().skip(jb) {
-                    front[(loc[pa], cb)] += s[(ja, jb)];
+                    front[(out.loc[pa], cb)] += s[(ja, jb)];
                 }
             }
         }
-        let (mut l11, _, mut b, mut c) = front.as_mut().split_at_mut(a, a);
+        let (mut l11, _, mut b, mut c) = front.split_at_mut(a, a);
         let reg = LdltRegularization {
             dynamic_regularization_signs: Some(&signs[g.start..g.start + a]),
             dynamic_regularization_delta: delta,
             dynamic_regularization_epsilon: eps,
         };
-        let mut mem = MemBuffer::new(cholesky_in_place_scratch::<f64>(
-            a,
-            Par::Seq,
-            Default::default(),
-        ));
         match cholesky_in_place(
             l11.as_mut(),
             reg,
             Par::Seq,
-            MemStack::new(&mut mem),
+            MemStack::new(&mut out.mem),
             Default::default(),
         ) {
             Ok(info) => out.regularized += info.dynamic_regularization_count,
@@ -264,7 +305,9 @@ pub fn factor(sym: &Symbolic, values: &[f64], positive: &[bool], delta: f64, eps
         }
         // B ← B L11⁻ᵀ, then L21 = B D⁻¹ and C ← C − L21 Bᵀ.
         solve_unit_lower_triangular_in_place(l11.as_ref(), b.as_mut().transpose_mut(), Par::Seq);
-        let mut l21 = b.to_owned();
+        let l21 = &mut out.l21[gi];
+        l21.resize_with(u, a, |_, _| 0.0);
+        l21.copy_from(b.as_ref());
         for i in 0..a {
             let d = l11[(i, i)];
             for j in 0..u {
@@ -279,11 +322,31 @@ pub fn factor(sym: &Symbolic, values: &[f64], positive: &[bool], delta: f64, eps
             -1.0,
             Par::Seq,
         );
-        carry = Some((g.update.clone(), c.to_owned()));
-        out.l11.push(l11.to_owned());
-        out.l21.push(l21);
+        out.carry.resize_with(u, u, |_, _| 0.0);
+        out.carry.copy_from(c.as_ref());
+        carried = Some(&g.update);
+        let l11_out = &mut out.l11[gi];
+        l11_out.resize_with(a, a, |_, _| 0.0);
+        l11_out.copy_from(l11.as_ref());
     }
-    out
+}
+
+/// An `m × m` view of `buf`, grown as needed, laid out as faer lays out a fresh `Mat` of
+/// that shape (columns padded to a multiple of eight, starting on 64 bytes), so that the
+/// kernels see the input a fresh front gave them.
+fn front_view(buf: &mut Vec<f64>, m: usize) -> faer::MatMut<'_, f64> {
+    let stride = m.next_multiple_of(8);
+    let need = stride * m + 8;
+    if buf.len() < need {
+        buf.resize(need, 0.0);
+    }
+    let offset = buf.as_ptr().align_offset(64).min(7);
+    faer::MatMut::from_column_major_slice_with_stride_mut(
+        &mut buf[offset..offset + stride * m],
+        m,
+        m,
+        stride,
+    )
 }
 
 impl Factor {
@@ -377,13 +440,17 @@ mod tests {
         x
     }
 
-    #[test]
-    fn a_chain_with_long_unknowns_solves_like_dense_elimination() {
-        // Five knots of four variables and two equality rows each, rows reaching back one
-        // knot, and two long variables coupled to every knot (like a duration or a contact
-        // phase): quasi-definite with the positive block diagonally dominant.
-        let mut seed = 11;
-        let (knots, nv, ne) = (5, 4, 2);
+    /// A chain of `knots` knots of `nv` variables and `ne` equality rows each, rows reaching
+    /// back one knot, and two long variables coupled to every knot (like a duration or a
+    /// contact phase): quasi-definite with the positive block diagonally dominant. Returns the
+    /// pattern, its values, the pivot signs and the dense matrix; the pattern does not depend
+    /// on `seed`.
+    fn chain(
+        knots: usize,
+        nv: usize,
+        ne: usize,
+        mut seed: u64,
+    ) -> (Symbolic, Vec<f64>, Vec<bool>, Vec<Vec<f64>>) {
         let n_var = knots * nv + 2;
         let n = n_var + knots * ne;
         let mut dense = vec![vec![0.0; n]; n];
@@ -455,6 +522,15 @@ mod tests {
             values[k] = dense[i][j];
         }
         let positive: Vec<bool> = (0..n).map(|u| u < n_var).collect();
+        (sym, values, positive, dense)
+    }
+
+    #[test]
+    fn a_chain_with_long_unknowns_solves_like_dense_elimination() {
+        let (knots, nv, ne) = (5, 4, 2);
+        let (sym, values, positive, dense) = chain(knots, nv, ne, 11);
+        let mut seed = 12;
+        let n = positive.len();
         let f = factor(&sym, &values, &positive, 1e-9, 1e-14);
         assert_eq!(f.regularized, 0);
         let b: Vec<f64> = (0..n).map(|_| rng(&mut seed)).collect();
@@ -480,5 +556,37 @@ mod tests {
             "front {}",
             sym.largest_front()
         );
+    }
+
+    /// A refactorisation into an earlier factor's buffers gives the same bits as a fresh
+    /// factorisation, on fronts wide enough for faer's blocked kernels (about 100).
+    #[test]
+    fn a_refactorisation_matches_a_fresh_factorisation_to_the_bit() {
+        let (knots, nv, ne) = (4, 40, 12);
+        let (sym, first, positive, _) = chain(knots, nv, ne, 3);
+        let (sym_again, second, _, _) = chain(knots, nv, ne, 4);
+        assert_eq!(sym.col, sym_again.col);
+        assert_eq!(sym.row, sym_again.row);
+        assert!(sym.largest_front() >= 100, "front {}", sym.largest_front());
+        assert_ne!(first, second);
+        let mut reused = factor(&sym, &first, &positive, 1e-9, 1e-14);
+        refactor(&mut reused, &sym, &second, &positive, 1e-9, 1e-14);
+        let fresh = factor(&sym, &second, &positive, 1e-9, 1e-14);
+        let mut seed = 5;
+        let b: Vec<f64> = (0..positive.len()).map(|_| rng(&mut seed)).collect();
+        let (mut x, mut y) = (b.clone(), b);
+        reused.solve(&sym, &mut x);
+        fresh.solve(&sym, &mut y);
+        let bits = |v: &[f64]| v.iter().map(|a| a.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&x), bits(&y));
+        assert_eq!(reused.regularized, fresh.regularized);
+        // And it solves the second matrix, not the first.
+        let kx = sym.multiply(&second, &x);
+        let mut seed = 5;
+        let res = kx
+            .iter()
+            .map(|a| (a - rng(&mut seed)).abs())
+            .fold(0.0, f64::max);
+        assert!(res < 1e-9, "residual {res}");
     }
 }

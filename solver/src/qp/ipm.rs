@@ -338,8 +338,9 @@ impl Kkt {
         }
     }
 
-    /// Factors for inequality weights `w`.
-    fn factor(&self, w: &[f64]) -> Newton<'_> {
+    /// Factors for inequality weights `w`, into `spare`'s buffers when given (the factor of
+    /// an earlier iteration, which has the same pattern).
+    fn factor(&self, w: &[f64], spare: Option<frontal::Factor>) -> Newton<'_> {
         let mut v = self.base.clone();
         for (pairs, wi) in self.pairs.iter().zip(w) {
             for &(k, coef) in pairs {
@@ -407,7 +408,13 @@ impl Kkt {
         for &(k, d) in &self.diag {
             v[k] += d;
         }
-        let factor = frontal::factor(&self.sym, &v, &self.positive, DELTA, EPS);
+        let factor = match spare {
+            Some(mut f) => {
+                frontal::refactor(&mut f, &self.sym, &v, &self.positive, DELTA, EPS);
+                f
+            }
+            None => frontal::factor(&self.sym, &v, &self.positive, DELTA, EPS),
+        };
         Newton {
             kkt: self,
             factor,
@@ -552,7 +559,9 @@ pub fn solve(pr: &Problem, max_iter: u32, tol: Tolerances) -> Solution {
         }
     }
     rhs[n..].copy_from_slice(&e);
-    let sol = kkt.factor(&vec![1.0; mi]).solve(&rhs);
+    let start = kkt.factor(&vec![1.0; mi], None);
+    let sol = start.solve(&rhs);
+    let mut spare = Some(start.factor);
     let mut x = sol[..n].to_vec();
     let mut y = sol[n..].to_vec();
     // Mehrotra's shift of s = g − Gx and z = −s into the interior, then a common
@@ -637,7 +646,7 @@ pub fn solve(pr: &Problem, max_iter: u32, tol: Tolerances) -> Solution {
             ));
         }
         let w: Vec<f64> = (0..mi).map(|i| z[i] / s[i]).collect();
-        let newton = kkt.factor(&w);
+        let newton = kkt.factor(&w, spare.take());
         // The step for complementarity target `rs` (s∘z minus the centring and correction).
         let direction = |rs: &[f64]| {
             let t: Vec<f64> = (0..mi).map(|i| (z[i] * rz[i] - rs[i]) / s[i]).collect();
@@ -689,6 +698,7 @@ pub fn solve(pr: &Problem, max_iter: u32, tol: Tolerances) -> Solution {
             }
             return fail(it, &log, almost, x);
         }
+        spare = Some(newton.factor);
         for i in 0..n {
             x[i] += alpha * d[i];
         }
