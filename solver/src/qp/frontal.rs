@@ -559,7 +559,7 @@ mod tests {
     }
 
     /// A refactorisation into an earlier factor's buffers gives the same bits as a fresh
-    /// factorisation, on fronts wide enough for faer's blocked kernels (about 100).
+    /// factorisation, on fronts of over 100 unknowns, as wide as a TO knot's.
     #[test]
     fn a_refactorisation_matches_a_fresh_factorisation_to_the_bit() {
         let (knots, nv, ne) = (4, 40, 12);
