@@ -191,6 +191,12 @@ const INACTIVE: f64 = 0.05;
 /// the L1 merit reject full steps (the Maratos effect).
 const RESTORE: f64 = 0.03;
 
+/// Whether a feasibility solve at `rows` restores: the costs out of the QP and the merit
+/// ([`RESTORE`]).
+fn is_restoring(settings: &Settings, rows: &[Row]) -> bool {
+    settings.optimality.is_none() && max_violation(rows) < RESTORE
+}
+
 fn cost(costs: &[Square]) -> f64 {
     costs
         .iter()
@@ -350,7 +356,7 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
             rescaled = true;
         }
         // Minimising the cost to the end keeps the costs in the model throughout.
-        let restoring = settings.optimality.is_none() && max_violation(&rows) < RESTORE;
+        let restoring = is_restoring(settings, &rows);
         let cost_before = cost(&costs);
         let merit_of = |rows: &[Row], costs: &[Square]| {
             let c = if restoring { 0.0 } else { cost(costs) };
@@ -528,9 +534,8 @@ pub fn solve<P: Nlp>(p: &P, mut state: P::State, settings: &Settings) -> Outcome
                 status = Status::Feasible;
                 break;
             }
-            let restoring = settings.optimality.is_none() && max_violation(&rows) < RESTORE;
             if rho >= settings.rho_max
-                || (creeping && restoring && settings.end_creeping_restoration)
+                || (creeping && is_restoring(settings, &rows) && settings.end_creeping_restoration)
             {
                 status = Status::Infeasible;
                 break;
