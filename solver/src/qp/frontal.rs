@@ -15,6 +15,7 @@ use faer::linalg::cholesky::ldlt::factor::{
     LdltRegularization, cholesky_in_place, cholesky_in_place_scratch,
 };
 use faer::linalg::matmul::matmul;
+use faer::linalg::matmul::triangular::{self, BlockStructure};
 use faer::linalg::triangular_solve::{
     solve_unit_lower_triangular_in_place, solve_unit_upper_triangular_in_place,
 };
@@ -166,13 +167,13 @@ impl Symbolic {
             .unwrap_or(0)
     }
 
-    /// Dense flops of one factorisation, for figures.
+    /// Dense flops of one factorisation (of each Schur update, the lower half), for figures.
     pub fn flops(&self) -> f64 {
         self.groups
             .iter()
             .map(|g| {
                 let (a, u) = (g.len as f64, g.update.len() as f64);
-                a * a * a / 3.0 + a * a * u + a * u * u
+                a * a * a / 3.0 + a * a * u + a * u * u / 2.0
             })
             .sum()
     }
@@ -314,11 +315,16 @@ pub fn refactor(
                 l21[(j, i)] /= d;
             }
         }
-        matmul(
+        // Only C's lower triangle is read (the carry below, the next front's LDLᵀ): half
+        // the Schur update's flops.
+        triangular::matmul(
             c.as_mut(),
+            BlockStructure::TriangularLower,
             Accum::Add,
             l21.as_ref(),
+            BlockStructure::Rectangular,
             b.as_ref().transpose(),
+            BlockStructure::Rectangular,
             -1.0,
             Par::Seq,
         );

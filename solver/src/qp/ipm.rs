@@ -158,8 +158,10 @@ struct Newton<'a> {
     kkt: &'a Kkt,
     factor: frontal::Factor,
     exact: Vec<f64>,
-    /// Per separable variable: its pivot and its coupling to `support`.
-    pivots: Vec<(f64, Vec<f64>)>,
+    /// Per separable variable: its pivot.
+    pivots: Vec<f64>,
+    /// Their couplings to their `support`, one after another in the same order.
+    cross: Vec<f64>,
 }
 
 impl Kkt {
@@ -348,6 +350,9 @@ impl Kkt {
             }
         }
         let mut pivots = Vec::with_capacity(self.separable.len());
+        let mut cross = Vec::with_capacity(self.separable.iter().map(|sp| sp.support.len()).sum());
+        // Scratch shared by the separable variables (a TO's QP has thousands).
+        let (mut wg, mut m, mut c, mut mc) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for sp in &self.separable {
             // Eliminating t from rows r (weights w_r, t's coefficient g_r, the rest c_r)
             // leaves Σ_rs M_rs c_r c_sᵀ with M_rs = w_r δ_rs − w_r w_s g_r g_s / D and
@@ -355,9 +360,11 @@ impl Kkt {
             // subtraction: with one row's weight near 1e12 and its partner's near 1e-6 the
             // two terms cancel to nothing in floating point.
             let k = sp.rows.len();
-            let wg: Vec<(f64, f64)> = sp.rows.iter().map(|&(r, g)| (w[r], g)).collect();
+            wg.clear();
+            wg.extend(sp.rows.iter().map(|&(r, g)| (w[r], g)));
             let d = (sp.p_diag + wg.iter().map(|(w, g)| w * g * g).sum::<f64>()).max(1e-300);
-            let mut m = vec![0.0; k * k];
+            m.clear();
+            m.resize(k * k, 0.0);
             for r in 0..k {
                 for q in 0..k {
                     m[r * k + q] = if r == q {
@@ -373,16 +380,20 @@ impl Kkt {
                 }
             }
             let ns = sp.support.len();
-            let mut c = vec![0.0; k * ns];
-            let mut cross = vec![0.0; ns];
+            c.clear();
+            c.resize(k * ns, 0.0);
+            let at = cross.len();
+            cross.resize(at + ns, 0.0);
+            let own = &mut cross[at..];
             for (r, coef) in sp.coef.iter().enumerate() {
                 for &(l, x) in coef {
                     c[r * ns + l] += x;
-                    cross[l] += wg[r].0 * wg[r].1 * x;
+                    own[l] += wg[r].0 * wg[r].1 * x;
                 }
             }
             // mc = M C, then the upper triangle of Cᵀ M C.
-            let mut mc = vec![0.0; k * ns];
+            mc.clear();
+            mc.resize(k * ns, 0.0);
             for r in 0..k {
                 for q in 0..k {
                     let f = m[r * k + q];
@@ -402,7 +413,7 @@ impl Kkt {
                     e += 1;
                 }
             }
-            pivots.push((d, cross));
+            pivots.push(d);
         }
         let exact = v.clone();
         for &(k, d) in &self.diag {
@@ -420,6 +431,7 @@ impl Kkt {
             factor,
             exact,
             pivots,
+            cross,
         }
     }
 }
@@ -434,8 +446,11 @@ impl Newton<'_> {
                 red[*k] = rhs[u];
             }
         }
-        for (sp, (h, cross)) in kkt.separable.iter().zip(&self.pivots) {
+        let mut at = 0;
+        for (sp, h) in kkt.separable.iter().zip(&self.pivots) {
             let f = rhs[sp.var] / h;
+            let cross = &self.cross[at..at + sp.support.len()];
+            at += sp.support.len();
             for (&a, c) in sp.support.iter().zip(cross) {
                 red[a] -= c * f;
             }
@@ -455,7 +470,10 @@ impl Newton<'_> {
                 out[u] = x[*k];
             }
         }
-        for (sp, (h, cross)) in kkt.separable.iter().zip(&self.pivots) {
+        let mut at = 0;
+        for (sp, h) in kkt.separable.iter().zip(&self.pivots) {
+            let cross = &self.cross[at..at + sp.support.len()];
+            at += sp.support.len();
             let dot: f64 = sp.support.iter().zip(cross).map(|(&a, c)| c * x[a]).sum();
             out[sp.var] = (rhs[sp.var] - dot) / h;
         }
