@@ -437,6 +437,20 @@ impl Kkt {
 }
 
 impl Newton<'_> {
+    /// Each separable variable with its pivot and its couplings to its support.
+    fn separable(&self) -> impl Iterator<Item = (&Separable, f64, &[f64])> {
+        let mut at = 0;
+        self.kkt
+            .separable
+            .iter()
+            .zip(&self.pivots)
+            .map(move |(sp, &h)| {
+                let cross = &self.cross[at..at + sp.support.len()];
+                at += sp.support.len();
+                (sp, h, cross)
+            })
+    }
+
     /// Solves the full Newton system (variables, then equality rows) for `rhs`.
     fn solve(&self, rhs: &[f64]) -> Vec<f64> {
         let kkt = self.kkt;
@@ -446,11 +460,8 @@ impl Newton<'_> {
                 red[*k] = rhs[u];
             }
         }
-        let mut at = 0;
-        for (sp, h) in kkt.separable.iter().zip(&self.pivots) {
+        for (sp, h, cross) in self.separable() {
             let f = rhs[sp.var] / h;
-            let cross = &self.cross[at..at + sp.support.len()];
-            at += sp.support.len();
             for (&a, c) in sp.support.iter().zip(cross) {
                 red[a] -= c * f;
             }
@@ -470,10 +481,7 @@ impl Newton<'_> {
                 out[u] = x[*k];
             }
         }
-        let mut at = 0;
-        for (sp, h) in kkt.separable.iter().zip(&self.pivots) {
-            let cross = &self.cross[at..at + sp.support.len()];
-            at += sp.support.len();
+        for (sp, h, cross) in self.separable() {
             let dot: f64 = sp.support.iter().zip(cross).map(|(&a, c)| c * x[a]).sum();
             out[sp.var] = (rhs[sp.var] - dot) / h;
         }
