@@ -36,6 +36,21 @@ fn main() {
     let mut settings = solver::to::Settings::default();
     if let Some(n) = std::env::var("ITERS").ok().and_then(|v| v.parse().ok()) {
         settings.sqp.max_iter = n;
+        settings.nlp.max_iter = n;
+    }
+    // METHOD=ipm solves with the interior point, METHOD=sqp with the penalty SQP.
+    match std::env::var("METHOD").as_deref() {
+        Ok("ipm") => settings.method = solver::to::Method::InteriorPoint,
+        Ok("sqp") => settings.method = solver::to::Method::Sqp,
+        _ => {}
+    }
+    // MU=x sets the interior point's first barrier parameter.
+    if let Some(x) = std::env::var("MU").ok().and_then(|v| v.parse().ok()) {
+        settings.nlp.mu_init = x;
+    }
+    // RHO=x sets the interior point's L1 weight.
+    if let Some(x) = std::env::var("RHO").ok().and_then(|v| v.parse().ok()) {
+        settings.nlp.rho = x;
     }
     // QP=clarabel solves the TO's QPs with clarabel instead of the structured interior point.
     settings.sqp.structured = std::env::var("QP").map_or(true, |v| v != "clarabel");

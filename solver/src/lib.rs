@@ -10,6 +10,7 @@ pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 pub mod collision;
 pub mod com_shift;
 pub mod ik;
+pub mod nlp;
 pub mod qp;
 pub mod sqp;
 pub mod to;

@@ -34,6 +34,12 @@ pub trait Nlp {
     fn hard(&self, _row: &Row) -> bool {
         false
     }
+    /// Whether the interior point ([`crate::nlp`]) takes a row into its objective as a
+    /// smoothed L1 penalty instead of as a constraint: for rows whose linearisation a Newton
+    /// step cannot be trusted to meet (piecewise-smooth distances between convex shapes).
+    fn elastic(&self, _row: &Row) -> bool {
+        false
+    }
     /// Inequality rows with more slack than this are left out of the QP: a damped step of
     /// the whole plan cannot reach them, and leaving them out keeps its QPs small.
     fn inactive(&self) -> f64 {

@@ -18,7 +18,7 @@ use crate::collision::{Collidable, Proximity, point_proximity, proximity};
 pub const REST_GAP: f64 = scenes::scene::REST_GAP;
 
 /// What a constraint row asks for; feedback is written from it.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
 pub enum What {
     /// A contact frame reaches its phase location.
     Reach,

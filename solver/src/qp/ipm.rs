@@ -137,7 +137,7 @@ struct Separable {
 }
 
 /// The Newton system's pattern and the fixed and inequality-weighted parts of its values.
-struct Kkt {
+pub(crate) struct Kkt {
     sym: Symbolic,
     /// Newton-system unknown of each variable (`None` for separable ones), then the rows'.
     unknown: Vec<Option<usize>>,
@@ -154,9 +154,9 @@ struct Kkt {
 }
 
 /// One factorisation of the Newton system for inequality weights `w`.
-struct Newton<'a> {
+pub(crate) struct Newton<'a> {
     kkt: &'a Kkt,
-    factor: frontal::Factor,
+    pub(crate) factor: frontal::Factor,
     exact: Vec<f64>,
     /// Per separable variable: its pivot.
     pivots: Vec<f64>,
@@ -165,7 +165,8 @@ struct Newton<'a> {
 }
 
 impl Kkt {
-    fn new(pr: &Problem) -> Kkt {
+    /// The pattern of `pr`'s Newton system, its inequalities condensed into the Hessian.
+    pub(crate) fn new(pr: &Problem) -> Kkt {
         let n = pr.n;
         let me = pr.eq.len();
         // Separable variables; one in no inequality row is not worth the bookkeeping.
@@ -342,7 +343,7 @@ impl Kkt {
 
     /// Factors for inequality weights `w`, into `spare`'s buffers when given (the factor of
     /// an earlier iteration, which has the same pattern).
-    fn factor(&self, w: &[f64], spare: Option<frontal::Factor>) -> Newton<'_> {
+    pub(crate) fn factor(&self, w: &[f64], spare: Option<frontal::Factor>) -> Newton<'_> {
         let mut v = self.base.clone();
         for (pairs, wi) in self.pairs.iter().zip(w) {
             for &(k, coef) in pairs {
@@ -452,7 +453,7 @@ impl Newton<'_> {
     }
 
     /// Solves the full Newton system (variables, then equality rows) for `rhs`.
-    fn solve(&self, rhs: &[f64]) -> Vec<f64> {
+    pub(crate) fn solve(&self, rhs: &[f64]) -> Vec<f64> {
         let kkt = self.kkt;
         let mut red = vec![0.0; kkt.size];
         for (u, k) in kkt.unknown.iter().enumerate() {

@@ -124,6 +124,11 @@ impl Qp {
         self.eq.push((a, b));
     }
 
+    /// The inequality rows `a·x ≤ b` added so far, in order.
+    pub fn le_rows(&self) -> &[Linear] {
+        &self.le
+    }
+
     /// Adds the inequality row `a·x ≤ b`, predicted to bind if `b` is (nearly) zero or less.
     pub fn add_le(&mut self, a: Vec<(usize, f64)>, b: f64) {
         self.le_active.push(b <= ACTIVE_MARGIN);

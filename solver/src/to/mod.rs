@@ -18,6 +18,7 @@ pub use trajectory::{FPS, Frame, Trajectory};
 
 use crate::ik;
 use crate::ik::problem::{Row, Weights};
+use crate::nlp;
 use crate::sqp::{self, Status};
 
 /// TO settings.
@@ -41,7 +42,11 @@ pub struct Settings {
     pub w_goal: f64,
     /// Levenberg–Marquardt damping of each stage duration, relative to the other variables'.
     pub duration_damping: f64,
-    /// The SQP.
+    /// Which NLP solver runs ([`Method`]).
+    pub method: Method,
+    /// The interior point ([`Method::InteriorPoint`]).
+    pub nlp: nlp::Settings,
+    /// The penalty SQP ([`Method::Sqp`]).
     pub sqp: sqp::Settings,
     /// Frame rate of the resampled trajectory, Hz.
     pub fps: f64,
@@ -69,6 +74,15 @@ pub enum Start {
     /// [`Start::Balanced`], and when that does not converge, [`Start::Check`]'s knots: a
     /// plan that fails costs two solves.
     BalancedThenCheck(f64),
+}
+
+/// The NLP solver of the TO.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// The primal-dual interior point over the whole program ([`crate::nlp`]).
+    InteriorPoint,
+    /// The exact-penalty SQP ([`crate::sqp`]), kept for side-by-side benches.
+    Sqp,
 }
 
 /// The start a [`Report`] comes from.
@@ -111,6 +125,17 @@ impl Default for Settings {
             // gaining 2 %), but the long carry takes 53 iterations to cost 1.37 against 34 to
             // 0.73, and PPP2's earlier plan and the climb still fail: not the default yet.
             duration_damping: 1.0,
+            // The interior point converges the step plans several times faster, but on the
+            // long reference plans it ends at a costlier (jerkier) feasible point than the SQP
+            // (PPP2: 33.3 against 0.38): not the default yet.
+            method: Method::Sqp,
+            // Dynamics rows are bilinear (durations times accelerations, forces times lever
+            // arms): the first steps are damped as for unit-scaled variables, and the damping
+            // adapts from there.
+            nlp: nlp::Settings {
+                damping: 1.0,
+                ..nlp::Settings::default()
+            },
             sqp: sqp::Settings {
                 max_iter: 150,
                 // Dynamics rows are bilinear (durations times accelerations, forces times
@@ -529,7 +554,10 @@ fn solve_from(
         end_creeping_restoration: settings.sqp.end_creeping_restoration || !last,
         ..settings.sqp.clone()
     };
-    let out = sqp::solve(&p, st, &sqp_settings);
+    let (out, tol) = match settings.method {
+        Method::InteriorPoint => (nlp::solve(&p, st, &settings.nlp), settings.nlp.tol),
+        Method::Sqp => (sqp::solve(&p, st, &sqp_settings), settings.sqp.tol),
+    };
     let (rows, _) = sqp::Nlp::values(&p, &out.state).unwrap_or_default();
     let residual = p.residual(&rows);
     let jerk = p.jerk(&out.state);
@@ -543,7 +571,7 @@ fn solve_from(
     let converged = out.status == Status::Feasible && slipping.is_none();
     let worst_row = rows
         .iter()
-        .filter(|r| r.violation() > settings.sqp.tol)
+        .filter(|r| r.violation() > tol)
         .max_by(|a, b| a.violation().total_cmp(&b.violation()));
     let worst = worst_row.map(|r| describe_row(&p, &out.state, r));
     let failed_mode = match (slipping, converged) {

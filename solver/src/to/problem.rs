@@ -1242,6 +1242,13 @@ impl Nlp for Problem<'_> {
         }
     }
 
+    fn elastic(&self, row: &Row) -> bool {
+        // A distance between convex shapes is piecewise smooth (its witness points jump
+        // between features) and vanishes out of range: as a constraint its slack stops every
+        // step at the boundary from a start that penetrates.
+        matches!(row.label.what, What::Collision(..))
+    }
+
     fn hard(&self, row: &Row) -> bool {
         // Integration and velocity rows chain through free accelerations, map rows set the
         // momentum variables, twist-at-rest rows

@@ -475,10 +475,23 @@ fn palms_stick_in_the_frame_of_the_object_they_hold() {
 /// A step with the box at rest: standing, one foot lifted, set down again.
 #[test]
 fn a_step_converges_and_its_physics_holds() {
+    step_with(&Settings::default());
+}
+
+/// The same step and the same physical checks, solved by the interior point.
+#[test]
+fn a_step_converges_by_the_interior_point_and_its_physics_holds() {
+    step_with(&Settings {
+        method: solver::to::Method::InteriorPoint,
+        ..Settings::default()
+    });
+}
+
+fn step_with(settings: &Settings) {
     let t = task("parkour_pick_place_2/default/place_box_on_table");
     let model = robots::g1::model();
     let p = plan(&t, "parkour_pick_place_2.py", 3);
-    let r = optimize(&t, &p, &model);
+    let r = optimize_with(&t, &p, &model, settings);
     reevaluate(&t, &p, &model, &r);
     assert_eq!(r.knots, 4 * 3 + 1);
     assert!(
