@@ -20,6 +20,13 @@ pub struct Centroidal {
     moment: Vec<Vec3>,
     /// Subtree rotational inertia about the world origin, world axes.
     inertia: Vec<Mat3>,
+    /// 6 × nv derivative of the momentum `A_G(q) v` along the configuration at fixed `v`
+    /// (filled by [`centroidal_momentum_derivative`]).
+    pub dh_dq: Matrix6xX<f64>,
+    /// Spatial velocity (at the world origin) of each body.
+    velocity: Vec<(Vec3, Vec3)>,
+    /// Spatial momentum (about the world origin) of each subtree.
+    subtree_momentum: Vec<(Vec3, Vec3)>,
 }
 
 impl Centroidal {
@@ -32,6 +39,9 @@ impl Centroidal {
             mass: vec![0.0; nb],
             moment: vec![Vec3::zeros(); nb],
             inertia: vec![Mat3::zeros(); nb],
+            dh_dq: Matrix6xX::zeros(model.nv),
+            velocity: vec![(Vec3::zeros(), Vec3::zeros()); nb],
+            subtree_momentum: vec![(Vec3::zeros(), Vec3::zeros()); nb],
         }
     }
 }
@@ -43,16 +53,21 @@ fn momentum(m: f64, h: &Vec3, i: &Mat3, v: &Vec3, w: &Vec3) -> (Vec3, Vec3) {
     (v * m + w.cross(h), h.cross(v) + i * w)
 }
 
+/// Body `b`'s mass, first moment and rotational inertia about the world origin (world axes).
+#[inline]
+fn world_inertia(model: &Model, data: &Data, b: usize) -> (f64, Vec3, Mat3) {
+    let inr = &model.body_inertia[b];
+    let pose = &data.body_pose[b];
+    let c = pose.act_point(&inr.com);
+    // Rotate, then shift by the parallel-axis term.
+    let i = pose.rot * inr.rot * pose.rot.transpose() - skew(&c) * skew(&c) * inr.mass;
+    (inr.mass, c * inr.mass, i)
+}
+
 /// Fills `ws.map` from the poses in `data` (call [`crate::forward_kinematics`] first).
 pub fn centroidal_map(model: &Model, data: &Data, ws: &mut Centroidal) {
     for b in 0..model.nbodies() {
-        let inr = &model.body_inertia[b];
-        let pose = &data.body_pose[b];
-        let c = pose.act_point(&inr.com);
-        ws.mass[b] = inr.mass;
-        ws.moment[b] = c * inr.mass;
-        // Rotational inertia about the world origin: rotate, then shift by the parallel-axis term.
-        ws.inertia[b] = pose.rot * inr.rot * pose.rot.transpose() - skew(&c) * skew(&c) * inr.mass;
+        (ws.mass[b], ws.moment[b], ws.inertia[b]) = world_inertia(model, data, b);
     }
     for b in (1..model.nbodies()).rev() {
         let p = model.body_parent[b];
@@ -69,20 +84,93 @@ pub fn centroidal_map(model: &Model, data: &Data, ws: &mut Centroidal) {
         data.body_pose[BASE_BODY].trans
     };
     ws.com = g;
-    let base = data.body_pose[BASE_BODY];
-    for k in 0..3 {
-        let r = base.rot.column(k).into_owned();
-        put_column(ws, g, k, BASE_BODY, r, Vec3::zeros());
-        put_column(ws, g, 3 + k, BASE_BODY, base.trans.cross(&r), r);
+    for k in 0..model.nv {
+        let (b, v, w) = motion_column(model, data, k);
+        put_column(ws, g, k, b, v, w);
     }
-    for j in 0..model.njoints() {
-        let b = j + 1;
-        let a = data.joint_axis_world[j];
-        let (v, w) = match model.joint_kind[j] {
-            JointKind::Revolute => (data.body_pose[b].trans.cross(&a), a),
-            JointKind::Prismatic => (a, Vec3::zeros()),
+}
+
+/// Tangent direction `k`'s world spatial motion (linear part at the world origin, angular) and
+/// the body it moves (with its subtree): the base's six move everything.
+#[inline]
+fn motion_column(model: &Model, data: &Data, k: usize) -> (usize, Vec3, Vec3) {
+    if k < BASE_NV {
+        let base = &data.body_pose[BASE_BODY];
+        let r = base.rot.column(k % 3).into_owned();
+        return if k < 3 {
+            (BASE_BODY, r, Vec3::zeros())
+        } else {
+            (BASE_BODY, base.trans.cross(&r), r)
         };
-        put_column(ws, g, BASE_NV + j, b, v, w);
+    }
+    let j = k - BASE_NV;
+    let b = j + 1;
+    let a = data.joint_axis_world[j];
+    match model.joint_kind[j] {
+        JointKind::Revolute => (b, data.body_pose[b].trans.cross(&a), a),
+        JointKind::Prismatic => (b, a, Vec3::zeros()),
+    }
+}
+
+/// Spatial motion cross product `(v, ω) × (v', ω')`.
+#[inline]
+fn cross_motion(v: &Vec3, w: &Vec3, v2: &Vec3, w2: &Vec3) -> (Vec3, Vec3) {
+    (w.cross(v2) + v.cross(w2), w.cross(w2))
+}
+
+/// Fills `ws.dh_dq` with `∂(A_G(q) v)/∂q` at fixed `v`, along the tangent (Pinocchio's
+/// `dh_dq` of `computeCentroidalDynamicsDerivatives`). Call [`centroidal_map`] at the same
+/// configuration first.
+///
+/// Moving tangent direction `j` with world motion `S_j` moves its subtree rigidly: a body's
+/// inertia changes by `S_j ×* I − I S_j ×` and its velocity by `S_j × (v_b − v_λ)` (`v_λ` the
+/// velocity of the joint's parent body, zero for the base), so the world-origin momentum
+/// changes by `S_j ×* H_sub − I_sub (S_j × v_λ)` over the subtree, and the momentum about
+/// the CoM picks up the CoM's own motion.
+pub fn centroidal_momentum_derivative(model: &Model, data: &Data, ws: &mut Centroidal, v: &[f64]) {
+    assert_eq!(v.len(), model.nv, "v has the wrong length");
+    let mut base = (Vec3::zeros(), Vec3::zeros());
+    for (k, vk) in v.iter().enumerate().take(BASE_NV) {
+        let (_, l, a) = motion_column(model, data, k);
+        base = (base.0 + l * *vk, base.1 + a * *vk);
+    }
+    ws.velocity[BASE_BODY] = base;
+    for b in 1..model.nbodies() {
+        let (_, l, a) = motion_column(model, data, BASE_NV + b - 1);
+        let (pl, pa) = ws.velocity[model.body_parent[b]];
+        let x = v[BASE_NV + b - 1];
+        ws.velocity[b] = (pl + l * x, pa + a * x);
+    }
+    for b in 0..model.nbodies() {
+        let (m, h, i) = world_inertia(model, data, b);
+        let (vl, va) = ws.velocity[b];
+        ws.subtree_momentum[b] = momentum(m, &h, &i, &vl, &va);
+    }
+    for b in (1..model.nbodies()).rev() {
+        let p = model.body_parent[b];
+        let (l, a) = ws.subtree_momentum[b];
+        ws.subtree_momentum[p].0 += l;
+        ws.subtree_momentum[p].1 += a;
+    }
+    let total = ws.mass[BASE_BODY].max(f64::MIN_POSITIVE);
+    let (g, lin) = (ws.com, ws.subtree_momentum[BASE_BODY].0);
+    for k in 0..model.nv {
+        let (b, sl, sa) = motion_column(model, data, k);
+        let (hl, ha) = ws.subtree_momentum[b];
+        // S ×* H: (ω × l, ω × k + v × l).
+        let (mut dl, mut dk) = (sa.cross(&hl), sa.cross(&ha) + sl.cross(&hl));
+        if b != BASE_BODY {
+            let (pl, pa) = ws.velocity[model.body_parent[b]];
+            let (ml, ma) = cross_motion(&sl, &sa, &pl, &pa);
+            let (il, ik) = momentum(ws.mass[b], &ws.moment[b], &ws.inertia[b], &ml, &ma);
+            dl -= il;
+            dk -= ik;
+        }
+        let dg = ws.map.fixed_view::<3, 1>(0, k).into_owned() / total;
+        ws.dh_dq.fixed_view_mut::<3, 1>(0, k).copy_from(&dl);
+        ws.dh_dq
+            .fixed_view_mut::<3, 1>(3, k)
+            .copy_from(&(dk - dg.cross(&lin) - g.cross(&dl)));
     }
 }
 

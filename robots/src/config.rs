@@ -3,7 +3,7 @@
 
 use crate::kinematics::{Data, forward_kinematics};
 use crate::model::{BASE_NQ, BASE_NV, ContactFrame, Model};
-use crate::spatial::{Mat3, Vec3, quat_wxyz_to_matrix, skew};
+use crate::spatial::{Mat3, Mat6, Vec3, quat_wxyz_to_matrix, skew};
 use nalgebra::{Quaternion, Rotation3, UnitQuaternion};
 
 /// Base at the origin, identity orientation, every joint at zero clamped into its limits.
@@ -140,6 +140,19 @@ fn quat_log(w: f64, xyz: Vec3) -> Vec3 {
     xyz * (2.0 * s.atan2(w) / s)
 }
 
+/// The base's relative transform `T0⁻¹ T1` of two configurations: the relative rotation as a
+/// unit quaternion (w, x, y, z), its rotation vector (the shortest arc) and the translation.
+fn relative_base(q0: &[f64], q1: &[f64]) -> (Quaternion<f64>, Vec3, Vec3) {
+    let uq = |q: &[f64]| UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[4], q[5], q[6]));
+    let (a, b) = (uq(q0), uq(q1));
+    let rel = (a.inverse() * b).into_inner();
+    let w = quat_log(rel.w, Vec3::new(rel.i, rel.j, rel.k));
+    let dp = a.inverse_transform_vector(
+        &(Vec3::new(q1[0], q1[1], q1[2]) - Vec3::new(q0[0], q0[1], q0[2])),
+    );
+    (rel, w, dp)
+}
+
 /// `q1 ⊖ q0`: the tangent `v` with `q0 ⊕ v = q1` (Pinocchio's `difference`). Writes `out` (nv).
 pub fn difference(model: &Model, q0: &[f64], q1: &[f64], out: &mut [f64]) {
     assert_eq!(
@@ -147,18 +160,161 @@ pub fn difference(model: &Model, q0: &[f64], q1: &[f64], out: &mut [f64]) {
         (model.nq, model.nq, model.nv),
         "difference: wrong lengths"
     );
-    let uq = |q: &[f64]| UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[4], q[5], q[6]));
-    let (a, b) = (uq(q0), uq(q1));
-    let rel = (a.inverse() * b).into_inner();
-    let w = quat_log(rel.w, Vec3::new(rel.i, rel.j, rel.k));
+    let (_, w, dp) = relative_base(q0, q1);
     let (_, vmat) = exp_so3_and_v(&w);
-    let dp = a.inverse_transform_vector(
-        &(Vec3::new(q1[0], q1[1], q1[2]) - Vec3::new(q0[0], q0[1], q0[2])),
-    );
     // V(w) is invertible for |w| < 2π, which the shortest-arc log guarantees.
     let lin = vmat.try_inverse().unwrap_or_else(Mat3::identity) * dp;
     out[..6].copy_from_slice(&[lin.x, lin.y, lin.z, w.x, w.y, w.z]);
     for j in 0..model.njoints() {
         out[BASE_NV + j] = q1[BASE_NQ + j] - q0[BASE_NQ + j];
+    }
+}
+
+/// Below this rotation angle (rad) the Lie-group Jacobians use their Taylor series: the closed
+/// forms cancel digits near zero (β′/θ subtracts two terms of size 2/θ⁴ to leave about 1/360,
+/// losing a factor 2/(θ⁴/360) of ε: 4e-11 relative at 0.25). The series below, cut after
+/// their θ⁸ to θ¹² terms, are off by less than 1e-15 relative up to 0.25.
+const SERIES_ANGLE: f64 = 0.25;
+
+/// Coefficients of SO(3)'s log Jacobian at angle `t`: `(d, β, β′/θ)` with
+/// `Jlog3(w) = d I + ½[w]× + β w wᵀ`, `d = (θ/2) cot(θ/2)` and `β = (1 − d)/θ²`.
+fn log_coefficients(t: f64) -> (f64, f64, f64) {
+    let t2 = t * t;
+    if t < SERIES_ANGLE {
+        // The Taylor series of (θ/2) cot(θ/2), of (1 − d)/θ² and of its derivative over θ.
+        let (t4, t6) = (t2 * t2, t2 * t2 * t2);
+        let t8 = t4 * t4;
+        (
+            1.0 - t2 / 12.0
+                - t4 / 720.0
+                - t6 / 30240.0
+                - t8 / 1_209_600.0
+                - t8 * t2 / 47_900_160.0
+                - 691.0 * t8 * t4 / 1_307_674_368_000.0,
+            1.0 / 12.0
+                + t2 / 720.0
+                + t4 / 30240.0
+                + t6 / 1_209_600.0
+                + t8 / 47_900_160.0
+                + 691.0 * t8 * t2 / 1_307_674_368_000.0,
+            1.0 / 360.0
+                + t2 / 7560.0
+                + t4 / 201_600.0
+                + t6 / 5_987_520.0
+                + 691.0 * t8 / 130_767_436_800.0,
+        )
+    } else {
+        let (s, c) = t.sin_cos();
+        let d = 0.5 * t * s / (1.0 - c);
+        let beta = (1.0 - d) / t2;
+        let beta_dot_over_t = -2.0 / (t2 * t2) + (1.0 + s / t) / (2.0 * t2 * (1.0 - c));
+        (d, beta, beta_dot_over_t)
+    }
+}
+
+/// SO(3)'s log right Jacobian at rotation vector `w`, the inverse of [`jexp3`] (Pinocchio's
+/// `Jlog3`).
+fn jlog3(w: &Vec3) -> Mat3 {
+    let (d, beta, _) = log_coefficients(w.norm());
+    Mat3::identity() * d + skew(w) * 0.5 + w * w.transpose() * beta
+}
+
+/// SO(3)'s exp right Jacobian `I − (1 − cos θ)/θ² [w]× + (θ − sin θ)/θ³ [w]×²`.
+fn jexp3(w: &Vec3) -> Mat3 {
+    let t = w.norm();
+    let t2 = t * t;
+    let (a, b) = if t < SERIES_ANGLE {
+        let (t4, t6) = (t2 * t2, t2 * t2 * t2);
+        (
+            0.5 - t2 / 24.0 + t4 / 720.0 - t6 / 40320.0 + t4 * t4 / 3_628_800.0
+                - t4 * t6 / 479_001_600.0,
+            1.0 / 6.0 - t2 / 120.0 + t4 / 5040.0 - t6 / 362_880.0 + t4 * t4 / 39_916_800.0
+                - t4 * t6 / 6_227_020_800.0,
+        )
+    } else {
+        let (s, c) = t.sin_cos();
+        ((1.0 - c) / t2, (t - s) / (t2 * t))
+    };
+    let k = skew(w);
+    Mat3::identity() - k * a + k * k * b
+}
+
+/// The translation-rotation coupling of SE(3)'s log Jacobian at rotation vector `w` and
+/// translation `p` (Pinocchio's `Jlog6`: its upper right block is this times `Jlog3(w)`).
+fn log6_coupling(w: &Vec3, p: &Vec3) -> Mat3 {
+    let (_, beta, bdt) = log_coefficients(w.norm());
+    let wp = w.dot(p);
+    w * w.transpose() * (bdt * wp) - p * w.transpose() * (w.norm_squared() * bdt + 2.0 * beta)
+        + w * p.transpose() * beta
+        + Mat3::identity() * (wp * beta)
+        + skew(p) * 0.5
+}
+
+/// A 6 × 6 block matrix `[[a, b], [0, d]]`.
+fn upper_blocks(a: &Mat3, b: &Mat3, d: &Mat3) -> Mat6 {
+    let mut m = Mat6::zeros();
+    m.fixed_view_mut::<3, 3>(0, 0).copy_from(a);
+    m.fixed_view_mut::<3, 3>(0, 3).copy_from(b);
+    m.fixed_view_mut::<3, 3>(3, 3).copy_from(d);
+    m
+}
+
+/// The adjoint of the inverse of the transform (`r`, `p`): `[[rᵀ, −rᵀ[p]×], [0, rᵀ]]`, which maps
+/// a twist in the transform's parent frame into its child frame.
+fn adjoint_inverse(r: &Mat3, p: &Vec3) -> Mat6 {
+    let rt = r.transpose();
+    upper_blocks(&rt, &(-rt * skew(p)), &rt)
+}
+
+/// The base blocks of the Jacobians of `q1 ⊖ q0` ([`difference`]) along right perturbations
+/// `q0 ⊕ ε` and `q1 ⊕ ε` (Pinocchio's `dDifference`, ARG0 and ARG1). The joints' blocks are
+/// −I and I, and the base rows do not depend on the joints.
+pub fn difference_base_jacobians(q0: &[f64], q1: &[f64]) -> (Mat6, Mat6) {
+    let (rel, w, p) = relative_base(q0, q1);
+    let a = jlog3(&w);
+    let d1 = upper_blocks(&a, &(log6_coupling(&w, &p) * a), &a);
+    // q0 ⊕ ε moves T0⁻¹T1 to exp(−ε) T0⁻¹T1 = T0⁻¹T1 exp(−Ad(T1⁻¹T0) ε).
+    let r = quat_wxyz_to_matrix(rel.w, rel.i, rel.j, rel.k);
+    let d0 = -(d1 * adjoint_inverse(&r, &p));
+    (d0, d1)
+}
+
+/// The base blocks of the Jacobians of `q ⊕ v` ([`integrate`]) along a right perturbation
+/// `q ⊕ ε` and along `v`, as tangents at the result (Pinocchio's `dIntegrate`, ARG0 and ARG1:
+/// `Ad(exp(v)⁻¹)` and SE(3)'s exp right Jacobian). The joints' blocks are identities.
+pub fn integrate_base_jacobians(v: &[f64]) -> (Mat6, Mat6) {
+    let (lin, w) = (Vec3::new(v[0], v[1], v[2]), Vec3::new(v[3], v[4], v[5]));
+    let (r, vmat) = exp_so3_and_v(&w);
+    let dq = adjoint_inverse(&r, &(vmat * lin));
+    let a = jexp3(&w);
+    let dv = upper_blocks(&a, &(-a * log6_coupling(&w, &(a.transpose() * lin))), &a);
+    (dq, dv)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The series and the closed forms meet at the switch angle, so neither side of it is off.
+    #[test]
+    fn series_and_closed_forms_agree_at_the_switch() {
+        let (below, above) = (SERIES_ANGLE * (1.0 - 1e-12), SERIES_ANGLE);
+        let (a, b) = (log_coefficients(below), log_coefficients(above));
+        for (x, y) in [(a.0, b.0), (a.1, b.1), (a.2, b.2)] {
+            assert!((x - y).abs() < 1e-9 * y.abs(), "{x} vs {y}");
+        }
+        let w = Vec3::new(0.6, -0.8, 0.0) * SERIES_ANGLE;
+        let jump = (jexp3(&(w * (1.0 - 1e-12))) - jexp3(&w)).abs().max();
+        assert!(jump < 1e-12, "{jump:e}");
+    }
+
+    /// `Jlog3` inverts `Jexp3` at small, moderate and large angles.
+    #[test]
+    fn the_log_jacobian_inverts_the_exp_jacobian() {
+        for t in [0.0, 1e-7, 3e-3, 0.02, 0.7, 2.0, 3.1] {
+            let w = Vec3::new(0.2, -0.5, 0.84).normalize() * t;
+            let err = (jlog3(&w) * jexp3(&w) - Mat3::identity()).abs().max();
+            assert!(err < 1e-12, "angle {t}: {err:e}");
+        }
     }
 }

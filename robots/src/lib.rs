@@ -22,7 +22,7 @@ pub mod load;
 pub mod model;
 pub mod spatial;
 
-pub use centroidal::{Centroidal, centroidal_map};
+pub use centroidal::{Centroidal, centroidal_map, centroidal_momentum_derivative};
 pub use com::{CenterOfMass, center_of_mass, com_jacobian};
 pub use jacobian::{
     Jacobians, ReferenceFrame, compute_joint_jacobians, frame_jacobian, point_jacobian,

@@ -6,6 +6,8 @@ use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 pub type Vec3 = Vector3<f64>;
 /// 3×3 matrix of f64.
 pub type Mat3 = Matrix3<f64>;
+/// 6×6 matrix of f64 (a Jacobian between base twists, `[linear; angular]`).
+pub type Mat6 = nalgebra::Matrix6<f64>;
 
 /// A rigid transform: `x_parent = rot * x_child + trans` (Pinocchio's SE3, rotation as a matrix
 /// because composing matrices is cheaper than composing quaternions in the FK loop).

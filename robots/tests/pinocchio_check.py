@@ -67,12 +67,22 @@ def main():
         com = pin.centerOfMass(model, data, q)
         jcom = pin.jacobianCenterOfMass(model, data, q)
         ag = pin.computeCentroidalMap(model, data, q)
+        # dh_dq at zero acceleration (the momentum's derivative does not depend on it).
+        dh_dq = pin.computeCentroidalDynamicsDerivatives(model, data, q, v, np.zeros(model.nv))[0]
+        q1 = pin.integrate(model, q, v)
+        arg0, arg1 = pin.ArgumentPosition.ARG0, pin.ArgumentPosition.ARG1
         out["configs"].append({
             "frames": frames,
             "com": com.tolist(),
             "jcom": cols(jcom),
             "ag": cols(ag),
-            "integrate": from_pin_q(pin.integrate(model, q, v)),
+            "integrate": from_pin_q(q1),
+            "dh_dq": cols(dh_dq),
+            # The free-flyer blocks (joint blocks are identities, checked by the Rust side).
+            "dintegrate_q": pin.dIntegrate(model, q, v, arg0)[:6, :6].tolist(),
+            "dintegrate_v": pin.dIntegrate(model, q, v, arg1)[:6, :6].tolist(),
+            "ddifference_0": pin.dDifference(model, q, q1, arg0)[:6, :6].tolist(),
+            "ddifference_1": pin.dDifference(model, q, q1, arg1)[:6, :6].tolist(),
         })
     json.dump(out, sys.stdout)
 

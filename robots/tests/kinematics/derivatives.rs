@@ -184,3 +184,141 @@ fn difference_inverts_integrate() {
         );
     }
 }
+
+/// Central-difference step for the tests below: it balances the truncation error (h²) against
+/// rounding (ε/h), so both stay near ε^(2/3) ≈ 4e-11 relative on quantities of order one.
+fn central_step() -> f64 {
+    f64::EPSILON.cbrt()
+}
+
+/// Largest entry of `a − b` relative to the largest entry of `b` (normwise, so entries that
+/// vanish analytically do not divide by zero).
+fn relative_error(a: &[f64], b: &[f64]) -> f64 {
+    let scale = b.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(1e-300);
+    a.iter()
+        .zip(b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
+        / scale
+}
+
+/// Every relative-error test below asks this (the task's bound: derivatives good to six
+/// digits, far above the step's ε^(2/3) floor).
+const REL_TOL: f64 = 1e-6;
+
+/// `∂(A_G(q) v)/∂q` against central differences of `A_G(q ⊕ ±h e_k) v`.
+#[test]
+fn centroidal_momentum_derivative_matches_finite_differences() {
+    let m = g1::model();
+    let h = central_step();
+    let mut ev = Eval::new(&m);
+    let (mut lo, mut hi) = (Eval::new(&m), Eval::new(&m));
+    let mut worst: f64 = 0.0;
+    for (q, v) in random_pairs(&m, 17, 6) {
+        ev.at(&m, &q);
+        robots::centroidal_momentum_derivative(&m, &ev.data, &mut ev.cen, &v);
+        let vv = nalgebra::DVector::from_column_slice(&v);
+        let mut fd = nalgebra::Matrix6xX::<f64>::zeros(m.nv);
+        for k in 0..m.nv {
+            lo.at(&m, &step(&m, &q, k, -h));
+            hi.at(&m, &step(&m, &q, k, h));
+            let d = (&hi.cen.map * &vv - &lo.cen.map * &vv) / (2.0 * h);
+            fd.column_mut(k).copy_from(&d);
+        }
+        worst = worst.max(relative_error(ev.cen.dh_dq.as_slice(), fd.as_slice()));
+    }
+    assert!(worst < REL_TOL, "dh/dq differs by {worst:e} (relative)");
+}
+
+/// Configuration pairs whose relative base rotation is large (independent random draws) and
+/// small (a short step, inside the series branch of the Lie-group Jacobians).
+fn difference_pairs(m: &Model) -> Vec<(Vec<f64>, Vec<f64>)> {
+    let far = random_pairs(m, 18, 6);
+    let mut out: Vec<_> = far
+        .windows(2)
+        .map(|w| (w[0].0.clone(), w[1].0.clone()))
+        .collect();
+    for (q, v) in random_pairs(m, 19, 4) {
+        let mut q1 = vec![0.0; m.nq];
+        let short: Vec<f64> = v.iter().map(|x| x * 3e-3).collect();
+        robots::config::integrate(m, &q, &short, &mut q1);
+        out.push((q, q1));
+    }
+    out
+}
+
+/// The base block of a Jacobian by central differences, column-major 6 × 6 (nalgebra's order):
+/// `f(k, s)` is the tangent-valued function moved by `s` along base direction `k`.
+fn base_columns(h: f64, f: impl Fn(usize, f64) -> Vec<f64>) -> Vec<f64> {
+    (0..6)
+        .flat_map(|k| {
+            let (a, b) = (f(k, h), f(k, -h));
+            (0..6).map(move |r| (a[r] - b[r]) / (2.0 * h))
+        })
+        .collect()
+}
+
+/// The base blocks of `dDifference` against central differences along `q0 ⊕ ε` and `q1 ⊕ ε`.
+#[test]
+fn difference_jacobians_match_finite_differences() {
+    let m = g1::model();
+    let h = central_step();
+    let mut worst: f64 = 0.0;
+    let d = |a: &[f64], b: &[f64]| {
+        let mut out = vec![0.0; m.nv];
+        robots::config::difference(&m, a, b, &mut out);
+        out
+    };
+    for (q0, q1) in difference_pairs(&m) {
+        let (d0, d1) = robots::config::difference_base_jacobians(&q0, &q1);
+        let fd0 = base_columns(h, |k, s| d(&step(&m, &q0, k, s), &q1));
+        let fd1 = base_columns(h, |k, s| d(&q0, &step(&m, &q1, k, s)));
+        worst = worst
+            .max(relative_error(d0.as_slice(), &fd0))
+            .max(relative_error(d1.as_slice(), &fd1));
+    }
+    assert!(
+        worst < REL_TOL,
+        "dDifference differs by {worst:e} (relative)"
+    );
+}
+
+/// The base blocks of `dIntegrate` against central differences, read as tangents at the result.
+#[test]
+fn integrate_jacobians_match_finite_differences() {
+    let m = g1::model();
+    let h = central_step();
+    let mut worst: f64 = 0.0;
+    let mut pairs = random_pairs(&m, 20, 6);
+    pairs.extend(
+        random_pairs(&m, 21, 3)
+            .into_iter()
+            .map(|(q, v)| (q, v.iter().map(|x| x * 3e-3).collect())),
+    );
+    for (q, v) in pairs {
+        let (dq, dv) = robots::config::integrate_base_jacobians(&v);
+        let at = |q: &[f64], v: &[f64]| {
+            let mut out = vec![0.0; m.nq];
+            robots::config::integrate(&m, q, v, &mut out);
+            out
+        };
+        let r = at(&q, &v);
+        let tangent = |x: &[f64]| {
+            let mut out = vec![0.0; m.nv];
+            robots::config::difference(&m, &r, x, &mut out);
+            out
+        };
+        let fq = base_columns(h, |k, s| tangent(&at(&step(&m, &q, k, s), &v)));
+        let fv = base_columns(h, |k, s| {
+            let mut vs = v.clone();
+            vs[k] += s;
+            tangent(&at(&q, &vs))
+        });
+        worst = worst
+            .max(relative_error(dq.as_slice(), &fq))
+            .max(relative_error(dv.as_slice(), &fv));
+    }
+    assert!(
+        worst < REL_TOL,
+        "dIntegrate differs by {worst:e} (relative)"
+    );
+}

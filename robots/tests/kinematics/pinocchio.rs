@@ -115,6 +115,9 @@ fn compare(model: &Model, urdf: &Path) -> Vec<(&'static str, f64)> {
         ("com jacobian", 0.0),
         ("centroidal map", 0.0),
         ("integrate", 0.0),
+        ("centroidal momentum dh/dq", 0.0),
+        ("dIntegrate base blocks", 0.0),
+        ("dDifference base blocks", 0.0),
     ];
     let mut ev = Eval::new(model);
     let nv = model.nv;
@@ -180,6 +183,26 @@ fn compare(model: &Model, urdf: &Path) -> Vec<(&'static str, f64)> {
                 theirs[i]
             };
             worst[8].1 = worst[8].1.max((t - next[i]).abs());
+        }
+        robots::centroidal_momentum_derivative(model, &ev.data, &mut ev.cen, v);
+        worst[9].1 = worst[9].1.max(max_diff_rows(
+            &r["dh_dq"],
+            &|a, b| ev.cen.dh_dq[(a, b)],
+            6,
+            nv,
+        ));
+        let (dq, dv) = robots::config::integrate_base_jacobians(v);
+        for (key, m) in [("dintegrate_q", dq), ("dintegrate_v", dv)] {
+            worst[10].1 = worst[10]
+                .1
+                .max(max_diff_rows(&r[key], &|a, b| m[(a, b)], 6, 6));
+        }
+        // Pinocchio differences from q to its own q ⊕ v, which is ours up to rounding.
+        let (d0, d1) = robots::config::difference_base_jacobians(q, &next);
+        for (key, m) in [("ddifference_0", d0), ("ddifference_1", d1)] {
+            worst[11].1 = worst[11]
+                .1
+                .max(max_diff_rows(&r[key], &|a, b| m[(a, b)], 6, 6));
         }
     }
     eprintln!(
