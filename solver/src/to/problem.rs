@@ -8,10 +8,16 @@
 //! contact phases); per knot the robot velocity `v`, acceleration `a`, centroidal momentum `h`
 //! (divided by the mass) and each object's twist (vx, vy, vz, ωz); per knot the contact forces in face coordinates (u, v, normal), in units
 //! of the robot's weight; one duration per mode.
+//!
+//! Gradients are analytic: the contact points' and the CoM's Jacobians, the centroidal
+//! momentum's configuration derivative and the Lie-group Jacobians of the configuration
+//! difference and integration (all from `robots`), so a linearisation costs linear time in
+//! the knots. Finite differences ([`Differences`]) remain as their test oracle and the bench's
+//! baseline.
 
-use nalgebra::Matrix6xX;
-use robots::spatial::{Mat3, Vec3};
-use robots::{Centroidal, Data};
+use nalgebra::{Matrix3xX, Matrix6xX};
+use robots::spatial::{Mat3, Mat6, Vec3};
+use robots::{Centroidal, Data, Jacobians};
 use scenes::ContactValue;
 use scenes::scene::ChannelKind;
 
@@ -23,19 +29,12 @@ use crate::sqp::Nlp;
 
 use super::Settings;
 
+mod fd;
+pub use fd::Differences;
+use fd::Jac;
+
 /// A joint whose peak inside an interval comes within this of a limit (rad) gets a row.
 const INTERVAL_LIMIT_NEAR: f64 = 0.05;
-
-/// Appends to each row of `jac` the forward difference `(out − base) / h` for `var`,
-/// leaving out entries too small to matter.
-fn push_differences(jac: &mut [Vec<(usize, f64)>], var: usize, out: &[f64], base: &[f64], h: f64) {
-    for (r, (&o, &b)) in out.iter().zip(base).enumerate() {
-        let d = (o - b) / h;
-        if d.abs() > 1e-9 {
-            jac[r].push((var, d));
-        }
-    }
-}
 
 /// Gravity, m/s².
 pub const GRAVITY: f64 = 9.81;
@@ -120,6 +119,22 @@ struct Kin {
     com: Vec3,
     /// World position of each robot-anchored force point (zero for object anchors).
     points: Vec<Vec3>,
+    /// With gradients: the 3 × nv Jacobian of each robot-anchored force point (zero for
+    /// object anchors).
+    point_jac: Vec<Matrix3xX<f64>>,
+    /// With gradients: `∂(A_G(q) v)/∂q` at the knot's velocity.
+    dh_dq: Matrix6xX<f64>,
+}
+
+/// How [`Problem`] fills the rows' gradients.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Gradients {
+    /// Values only.
+    None,
+    /// Analytic derivatives.
+    Analytic,
+    /// The dynamics rows by finite differences (the rest analytic).
+    Differences(Differences),
 }
 
 /// The TO problem.
@@ -333,32 +348,53 @@ impl<'a> Problem<'a> {
         Mat3::from_columns(&[r * face.u, r * face.v, r * face.normal])
     }
 
-    fn kinematics(&self, q: &[f64], k: usize, data: &mut Data, cm: &mut Centroidal, out: &mut Kin) {
+    /// The kinematics of knot `k` at configuration `q`; with `v`, also the force points'
+    /// Jacobians and the momentum's derivative at velocity `v`.
+    fn kinematics(
+        &self,
+        q: &[f64],
+        k: usize,
+        v: Option<&[f64]>,
+        ws: &mut Workspace,
+        out: &mut Kin,
+    ) {
         let model = self.kin.model;
-        robots::forward_kinematics(model, data, q);
-        robots::centroidal_map(model, data, cm);
-        out.ag.copy_from(&cm.map);
-        out.com = cm.com;
+        robots::forward_kinematics(model, &mut ws.data, q);
+        robots::centroidal_map(model, &ws.data, &mut ws.cm);
+        out.ag.copy_from(&ws.cm.map);
+        out.com = ws.cm.com;
+        if let Some(v) = v {
+            robots::compute_joint_jacobians(model, &ws.data, &mut ws.jac);
+            robots::centroidal_momentum_derivative(model, &ws.data, &mut ws.cm, v);
+            out.dh_dq.copy_from(&ws.cm.dh_dq);
+        }
         for (i, fp) in self.forces[k].iter().enumerate() {
-            out.points[i] = match fp.anchor {
+            let (body, point) = match fp.anchor {
                 Anchor::Corner { contact, corner } => {
                     let c = &model.contacts[contact];
-                    c.corners(&data.body_pose[c.body])[corner]
+                    (c.body, c.corners(&ws.data.body_pose[c.body])[corner])
                 }
                 Anchor::Origin { contact } => {
                     let c = &model.contacts[contact];
-                    c.world_pose(&data.body_pose[c.body]).trans
+                    (c.body, c.world_pose(&ws.data.body_pose[c.body]).trans)
                 }
-                Anchor::OnObject { .. } => Vec3::zeros(),
+                Anchor::OnObject { .. } => continue,
             };
+            out.points[i] = point;
+            if v.is_some() {
+                robots::point_jacobian(model, &ws.jac, body, &point, &mut out.point_jac[i]);
+            }
         }
     }
 
     fn empty_kin(&self, k: usize) -> Kin {
+        let nv = self.kin.model.nv;
         Kin {
-            ag: Matrix6xX::zeros(self.kin.model.nv),
+            ag: Matrix6xX::zeros(nv),
             com: Vec3::zeros(),
             points: vec![Vec3::zeros(); self.forces[k].len()],
+            point_jac: vec![Matrix3xX::zeros(nv); self.forces[k].len()],
+            dh_dq: Matrix6xX::zeros(nv),
         }
     }
 
@@ -463,94 +499,37 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// The interval rows of `k` with their gradients (forward differences: the configuration
-    /// directions of knot `k` recompute its kinematics, the others reuse them), then the
-    /// centroidal-map rows of knot `k` (and of the last knot after the last interval).
+    /// The interval rows of `k` with their gradients, then the centroidal-map rows of knot
+    /// `k` (and of the last knot after the last interval).
     fn interval_rows(
         &self,
         st: &State,
         k: usize,
         ws: &mut Workspace,
         rows: &mut Vec<Row>,
-        with_jac: bool,
+        grad: Gradients,
     ) {
         let model = self.kin.model;
-        let nv = model.nv;
         let (qi, qj) = (&st.kin.q[k], &st.kin.q[k + 1]);
-        let mut diff = vec![0.0; nv];
+        let mut diff = vec![0.0; model.nv];
         robots::config::difference(model, qi, qj, &mut diff);
         let mut ki = self.empty_kin(k);
-        self.kinematics(qi, k, &mut ws.data, &mut ws.cm, &mut ki);
+        let analytic = grad == Gradients::Analytic;
+        self.kinematics(qi, k, analytic.then_some(&st.v[k][..]), ws, &mut ki);
         let mut base = Vec::new();
         self.interval(st, k, &diff, &ki, &mut base);
-        let mut jac: Vec<Vec<(usize, f64)>> = vec![Vec::new(); base.len()];
-        let h = 1e-6;
         let mut map_base = Vec::new();
         self.map_residual(st, k, &ki, &mut map_base);
-        let mut map_jac: Vec<Vec<(usize, f64)>> = vec![Vec::new(); 6];
-        if with_jac {
-            let mut out = Vec::new();
-            let mut map_out = Vec::new();
-            let mut q = vec![0.0; model.nq];
-            let mut e = vec![0.0; nv];
-            let mut dd = vec![0.0; nv];
-            let mut kp = self.empty_kin(k);
-            for j in 0..nv {
-                e.iter_mut().for_each(|x| *x = 0.0);
-                e[j] = h;
-                robots::config::integrate(model, qi, &e, &mut q);
-                robots::config::difference(model, &q, qj, &mut dd);
-                self.kinematics(&q, k, &mut ws.data, &mut ws.cm, &mut kp);
-                self.interval(st, k, &dd, &kp, &mut out);
-                push_differences(&mut jac, self.kin.vars.robot(k, j), &out, &base, h);
-                self.map_residual(st, k, &kp, &mut map_out);
-                push_differences(
-                    &mut map_jac,
-                    self.kin.vars.robot(k, j),
-                    &map_out,
-                    &map_base,
-                    h,
-                );
-                // Knot k + 1's configuration enters through the difference alone.
-                robots::config::integrate(model, qj, &e, &mut q);
-                robots::config::difference(model, qi, &q, &mut dd);
-                self.interval(st, k, &dd, &ki, &mut out);
-                push_differences(&mut jac, self.kin.vars.robot(k + 1, j), &out, &base, h);
+        let (jac, map_jac) = match grad {
+            Gradients::None => (vec![Vec::new(); base.len()], vec![Vec::new(); 6]),
+            Gradients::Analytic => (
+                self.interval_jacobian(st, k, &ki),
+                self.map_jacobian(k, &ki),
+            ),
+            Gradients::Differences(scheme) => {
+                self.interval_differences(st, k, ws, (&base, &map_base), scheme)
             }
-            // The other local variables: the kinematics do not move.
-            let mut t = st.clone();
-            let ns = self.kin.movables.len();
-            let mut local: Vec<usize> = Vec::new();
-            for kk in [k, k + 1] {
-                local.extend((0..nv).map(|j| self.v_var(kk, j)));
-                local.extend((0..6).map(|r| self.h_var(kk, r)));
-                for s in 0..ns {
-                    local.extend((0..4).map(|d| self.kin.vars.object(kk, s, d)));
-                    local.extend((0..4).map(|d| self.w_var(kk, s, d)));
-                }
-            }
-            local.extend((0..nv).map(|j| self.a_var(k, j)));
-            for fp in &self.forces[k] {
-                local.extend(fp.offset..fp.offset + 3);
-            }
-            local.push(self.t_var(self.kin.layout.knots[k].mode));
-            for var in local {
-                self.nudge(&mut t, k, var, h);
-                self.interval(&t, k, &diff, &ki, &mut out);
-                push_differences(&mut jac, var, &out, &base, h);
-                self.nudge(&mut t, k, var, -h);
-            }
-            // The map is linear in v and h.
-            for r in 0..6 {
-                map_jac[r].push((self.h_var(k, r), 1.0));
-                for j in 0..nv {
-                    let x = -ki.ag[(r, j)] / self.mass;
-                    if x != 0.0 {
-                        map_jac[r].push((self.v_var(k, j), x));
-                    }
-                }
-            }
-        }
+        };
         for (r, (value, jac)) in base.into_iter().zip(jac).enumerate() {
             rows.push(Row {
                 value,
@@ -563,35 +542,229 @@ impl<'a> Problem<'a> {
         if k + 2 == self.knots() {
             // The last knot's map.
             let mut kl = self.empty_kin(k + 1);
-            self.kinematics(qj, k + 1, &mut ws.data, &mut ws.cm, &mut kl);
+            self.kinematics(qj, k + 1, analytic.then_some(&st.v[k + 1][..]), ws, &mut kl);
             let mut lb = Vec::new();
             self.map_residual(st, k + 1, &kl, &mut lb);
-            let mut lj: Vec<Vec<(usize, f64)>> = vec![Vec::new(); 6];
-            if with_jac {
-                let mut q = vec![0.0; model.nq];
-                let mut e = vec![0.0; nv];
-                let mut out = Vec::new();
-                for j in 0..nv {
-                    e.iter_mut().for_each(|x| *x = 0.0);
-                    e[j] = h;
-                    robots::config::integrate(model, qj, &e, &mut q);
-                    self.kinematics(&q, k + 1, &mut ws.data, &mut ws.cm, &mut kl);
-                    self.map_residual(st, k + 1, &kl, &mut out);
-                    push_differences(&mut lj, self.kin.vars.robot(k + 1, j), &out, &lb, h);
-                }
-                self.kinematics(qj, k + 1, &mut ws.data, &mut ws.cm, &mut kl);
-                for r in 0..6 {
-                    lj[r].push((self.h_var(k + 1, r), 1.0));
-                    for j in 0..nv {
-                        let x = -kl.ag[(r, j)] / self.mass;
-                        if x != 0.0 {
-                            lj[r].push((self.v_var(k + 1, j), x));
-                        }
-                    }
-                }
-            }
+            let lj = match grad {
+                Gradients::None => vec![Vec::new(); 6],
+                Gradients::Analytic => self.map_jacobian(k + 1, &kl),
+                Gradients::Differences(scheme) => self.map_differences(st, k + 1, ws, &lb, scheme),
+            };
             self.push_map_rows(k + 1, lb, lj, rows);
         }
+    }
+
+    /// The gradient of the map rows of knot `k` along `h_k` and `v_k`, where they are linear.
+    fn map_linear_part(&self, k: usize, ki: &Kin, jac: &mut Jac) {
+        for (r, row) in jac.iter_mut().enumerate() {
+            row.push((self.h_var(k, r), 1.0));
+            for j in 0..self.kin.model.nv {
+                let x = -ki.ag[(r, j)] / self.mass;
+                if x != 0.0 {
+                    row.push((self.v_var(k, j), x));
+                }
+            }
+        }
+    }
+
+    /// Analytic gradient of the map rows `h_k − A_G(q_k) v_k / m` of knot `k` (`ki` with
+    /// gradients).
+    fn map_jacobian(&self, k: usize, ki: &Kin) -> Jac {
+        let mut jac: Jac = vec![Vec::new(); 6];
+        self.map_linear_part(k, ki, &mut jac);
+        for (r, row) in jac.iter_mut().enumerate() {
+            for j in 0..self.kin.model.nv {
+                let x = -ki.dh_dq[(r, j)] / self.mass;
+                if x != 0.0 {
+                    row.push((self.kin.vars.robot(k, j), x));
+                }
+            }
+        }
+        jac
+    }
+
+    /// Analytic gradient of interval `k`'s rows, in [`Problem::interval`]'s order (`ki` with
+    /// gradients).
+    fn interval_jacobian(&self, st: &State, k: usize, ki: &Kin) -> Jac {
+        let model = self.kin.model;
+        let nv = model.nv;
+        let ns = self.kin.movables.len();
+        let dt = self.dt(st, k);
+        // dt = T / N: the duration's derivative of anything proportional to dt.
+        let ddt = 1.0 / self.per_mode as f64;
+        let tv = self.t_var(self.kin.layout.knots[k].mode);
+        let mut jac: Jac = vec![Vec::new(); 2 * nv + 6 + 10 * ns];
+        let (v0, a) = (&st.v[k], &st.a[k]);
+        // Integration: q_{k+1} ⊖ q_k − dt v_k − ½ dt² a_k.
+        let (d0, d1) = robots::config::difference_base_jacobians(&st.kin.q[k], &st.kin.q[k + 1]);
+        for (kk, d) in [(k, d0), (k + 1, d1)] {
+            for r in 0..6 {
+                for c in 0..6 {
+                    jac[r].push((self.kin.vars.robot(kk, c), d[(r, c)]));
+                }
+            }
+        }
+        for j in 0..nv {
+            if j >= 6 {
+                jac[j].push((self.kin.vars.robot(k, j), -1.0));
+                jac[j].push((self.kin.vars.robot(k + 1, j), 1.0));
+            }
+            jac[j].push((self.v_var(k, j), -dt));
+            jac[j].push((self.a_var(k, j), -0.5 * dt * dt));
+            jac[j].push((tv, -(v0[j] + dt * a[j]) * ddt));
+            // Velocity: v_{k+1} − v_k − dt a_k.
+            let r = nv + j;
+            jac[r].push((self.v_var(k + 1, j), 1.0));
+            jac[r].push((self.v_var(k, j), -1.0));
+            jac[r].push((self.a_var(k, j), -dt));
+            jac[r].push((tv, -a[j] * ddt));
+        }
+        // The wrenches and their derivatives, each as (variable, vector) entries.
+        let w0 = self.weight();
+        let ez = Vec3::z();
+        let obj_xyz = |s: usize| v3_of(&st.kin.obj[k][s]);
+        let mut force = Vec3::new(0.0, 0.0, -w0);
+        let mut torque = Vec3::zeros();
+        let (mut dforce, mut dtorque) = (Vec::new(), Vec::new());
+        let mut obj_force: Vec<Vec3> = (0..ns)
+            .map(|s| Vec3::new(0.0, 0.0, -self.objects[s].0 * GRAVITY))
+            .collect();
+        let mut obj_torque = vec![Vec3::zeros(); ns];
+        let (mut dobj_force, mut dobj_torque) = (vec![Vec::new(); ns], vec![Vec::new(); ns]);
+        for (i, fp) in self.forces[k].iter().enumerate() {
+            let axes = self.face_axes(&st.kin, k, &fp.face);
+            let f = axes * v3(st.f[k][i]) * w0;
+            let mut df: Vec<(usize, Vec3)> = (0..3)
+                .map(|d| (fp.offset + d, axes.column(d) * w0))
+                .collect();
+            if let Some(h) = fp.face.slot {
+                // The face turns with its holder's yaw: d(R_z(ψ) x)/dψ = e_z × R_z(ψ) x.
+                df.push((self.kin.vars.object(k, h, 3), ez.cross(&f)));
+            }
+            let (point, dp): (Vec3, Vec<(usize, Vec3)>) = match fp.anchor {
+                Anchor::OnObject { slot, local } => {
+                    let pose = object_pose(&st.kin.obj[k][slot]);
+                    let arm = pose.rot * local;
+                    let mut dp: Vec<(usize, Vec3)> = (0..3)
+                        .map(|d| (self.kin.vars.object(k, slot, d), Vec3::ith(d, 1.0)))
+                        .collect();
+                    dp.push((self.kin.vars.object(k, slot, 3), ez.cross(&arm)));
+                    (pose.trans + arm, dp)
+                }
+                _ => (
+                    ki.points[i],
+                    (0..nv)
+                        .map(|j| {
+                            (
+                                self.kin.vars.robot(k, j),
+                                ki.point_jac[i].column(j).into_owned(),
+                            )
+                        })
+                        .collect(),
+                ),
+            };
+            // `sign` times the force at `point`, taken about `center` (moving with `dc`).
+            let wrench = |sign: f64,
+                          center: Vec3,
+                          dc: &[(usize, Vec3)],
+                          fo: &mut Vec3,
+                          to: &mut Vec3,
+                          dfo: &mut Vec<(usize, Vec3)>,
+                          dto: &mut Vec<(usize, Vec3)>| {
+                let arm = point - center;
+                *fo += f * sign;
+                *to += arm.cross(&f) * sign;
+                dfo.extend(df.iter().map(|(v, x)| (*v, x * sign)));
+                dto.extend(df.iter().map(|(v, x)| (*v, arm.cross(x) * sign)));
+                // d(arm) × f = −f × d(arm).
+                dto.extend(dp.iter().map(|(v, x)| (*v, f.cross(x) * -sign)));
+                dto.extend(dc.iter().map(|(v, x)| (*v, f.cross(x) * sign)));
+            };
+            let object_center = |s: usize| -> Vec<(usize, Vec3)> {
+                (0..3)
+                    .map(|d| (self.kin.vars.object(k, s, d), Vec3::ith(d, 1.0)))
+                    .collect()
+            };
+            match fp.on {
+                None => {
+                    let dc: Vec<(usize, Vec3)> = (0..nv)
+                        .map(|j| {
+                            let col = ki.ag.fixed_view::<3, 1>(0, j).into_owned() / self.mass;
+                            (self.kin.vars.robot(k, j), col)
+                        })
+                        .collect();
+                    wrench(
+                        1.0,
+                        ki.com,
+                        &dc,
+                        &mut force,
+                        &mut torque,
+                        &mut dforce,
+                        &mut dtorque,
+                    );
+                }
+                Some(s) => wrench(
+                    1.0,
+                    obj_xyz(s),
+                    &object_center(s),
+                    &mut obj_force[s],
+                    &mut obj_torque[s],
+                    &mut dobj_force[s],
+                    &mut dobj_torque[s],
+                ),
+            }
+            if let Some(h) = fp.face.slot {
+                wrench(
+                    -1.0,
+                    obj_xyz(h),
+                    &object_center(h),
+                    &mut obj_force[h],
+                    &mut obj_torque[h],
+                    &mut dobj_force[h],
+                    &mut dobj_torque[h],
+                );
+            }
+        }
+        let r0 = 2 * nv;
+        let m = self.mass;
+        for r in 0..3 {
+            jac[r0 + r].push((self.h_var(k + 1, r), 1.0));
+            jac[r0 + r].push((self.h_var(k, r), -1.0));
+            jac[r0 + r].push((tv, -force[r] / m * ddt));
+            jac[r0 + 3 + r].push((self.h_var(k + 1, 3 + r), 1.0));
+            jac[r0 + 3 + r].push((self.h_var(k, 3 + r), -1.0));
+            jac[r0 + 3 + r].push((tv, -torque[r] / m * ddt));
+        }
+        scatter(&mut jac, r0, -dt / m, &dforce);
+        scatter(&mut jac, r0 + 3, -dt / m, &dtorque);
+        for s in 0..ns {
+            let o0 = 2 * nv + 6 + 10 * s;
+            let (t0, t1) = (st.w[k][s], st.w[k + 1][s]);
+            for d in 0..4 {
+                jac[o0 + d].extend([
+                    (self.kin.vars.object(k + 1, s, d), 1.0),
+                    (self.kin.vars.object(k, s, d), -1.0),
+                    (self.w_var(k, s, d), -0.5 * dt),
+                    (self.w_var(k + 1, s, d), -0.5 * dt),
+                    (tv, -0.5 * (t0[d] + t1[d]) * ddt),
+                ]);
+            }
+            let (mass, inertia) = self.objects[s];
+            let mr = mass * self.radius[s];
+            for r in 0..3 {
+                jac[o0 + 4 + r].extend([
+                    (self.w_var(k + 1, s, r), 1.0),
+                    (self.w_var(k, s, r), -1.0),
+                    (tv, -obj_force[s][r] / mass * ddt),
+                ]);
+                jac[o0 + 7 + r].push((tv, -obj_torque[s][r] / mr * ddt));
+            }
+            jac[o0 + 9].push((self.w_var(k + 1, s, 3), inertia[2] / mr));
+            jac[o0 + 9].push((self.w_var(k, s, 3), -inertia[2] / mr));
+            scatter(&mut jac, o0 + 4, -dt / mass, &dobj_force[s]);
+            scatter(&mut jac, o0 + 7, -dt / mr, &dobj_torque[s]);
+        }
+        jac.into_iter().map(merged).collect()
     }
 
     /// The points of interval `k`'s pinned contacts at configuration `q` (three corners of
@@ -633,14 +806,7 @@ impl<'a> Problem<'a> {
             for (p0, pm) in points.by_ref().take(if pin.sole { 3 } else { 1 }) {
                 let d = match pin.holder {
                     None => pm - p0,
-                    Some(s) => {
-                        let o0 = st.kin.obj[k][s];
-                        let (w0, w1) = (st.w[k][s], st.w[k + 1][s]);
-                        let om: [f64; 4] = std::array::from_fn(|d| {
-                            o0[d] + w0[d] * tau + (w1[d] - w0[d]) * tau * tau / (2.0 * dt)
-                        });
-                        local(&om, pm) - local(&o0, p0)
-                    }
+                    Some(s) => local(&self.om(st, k, s), pm) - local(&st.kin.obj[k][s], p0),
                 };
                 out.extend(d.iter());
             }
@@ -651,59 +817,24 @@ impl<'a> Problem<'a> {
     /// at the interval's midpoint too. With the kinematic rows pinning it at both knots and
     /// the motion quadratic in τ between them, the point then stays put through the
     /// interval to first order (its velocity and acceleration along the contact vanish).
-    /// Gradients by forward differences over the interval's variables.
     fn sticking_rows(
         &self,
         st: &State,
         k: usize,
         ws: &mut Workspace,
         rows: &mut Vec<Row>,
-        with_jac: bool,
+        grad: Gradients,
     ) {
         if self.pinned[k].is_empty() {
             return;
         }
-        let model = self.kin.model;
-        let nv = model.nv;
         let mut base = Vec::new();
         self.sticking_residual(st, k, ws, &mut base);
-        let mut jac: Vec<Vec<(usize, f64)>> = vec![Vec::new(); base.len()];
-        if with_jac {
-            let h = 1e-6;
-            let mut out = Vec::new();
-            let mut t = st.clone();
-            let mut e = vec![0.0; nv];
-            for j in 0..nv {
-                e.iter_mut().for_each(|x| *x = 0.0);
-                e[j] = h;
-                robots::config::integrate(model, &st.kin.q[k], &e, &mut t.kin.q[k]);
-                self.sticking_residual(&t, k, ws, &mut out);
-                push_differences(&mut jac, self.kin.vars.robot(k, j), &out, &base, h);
-            }
-            t.kin.q[k].copy_from_slice(&st.kin.q[k]);
-            let mut local: Vec<usize> = (0..nv)
-                .flat_map(|j| [self.v_var(k, j), self.a_var(k, j)])
-                .collect();
-            local.push(self.t_var(self.kin.layout.knots[k].mode));
-            let mut slots: Vec<usize> = self.pinned[k].iter().filter_map(|x| x.holder).collect();
-            slots.sort_unstable();
-            slots.dedup();
-            for s in slots {
-                for d in 0..4 {
-                    local.extend([
-                        self.kin.vars.object(k, s, d),
-                        self.w_var(k, s, d),
-                        self.w_var(k + 1, s, d),
-                    ]);
-                }
-            }
-            for var in local {
-                self.nudge(&mut t, k, var, h);
-                self.sticking_residual(&t, k, ws, &mut out);
-                push_differences(&mut jac, var, &out, &base, h);
-                self.nudge(&mut t, k, var, -h);
-            }
-        }
+        let mut jac = match grad {
+            Gradients::None => vec![Vec::new(); base.len()],
+            Gradients::Analytic => self.sticking_jacobian(st, k, ws),
+            Gradients::Differences(scheme) => self.sticking_differences(st, k, ws, scheme),
+        };
         let mut r = 0;
         for pin in &self.pinned[k] {
             for _ in 0..if pin.sole { 9 } else { 3 } {
@@ -721,6 +852,141 @@ impl<'a> Problem<'a> {
                 r += 1;
             }
         }
+    }
+
+    /// The movable slots holding interval `k`'s pinned faces, each once.
+    fn sticking_holders(&self, k: usize) -> Vec<usize> {
+        let mut slots: Vec<usize> = self.pinned[k].iter().filter_map(|x| x.holder).collect();
+        slots.sort_unstable();
+        slots.dedup();
+        slots
+    }
+
+    /// The pinned points of interval `k` at configuration `q` with their 3 × nv Jacobians.
+    fn pinned_point_jacobians(
+        &self,
+        k: usize,
+        q: &[f64],
+        ws: &mut Workspace,
+    ) -> Vec<(Vec3, Matrix3xX<f64>)> {
+        let model = self.kin.model;
+        let mut points = Vec::new();
+        self.pinned_points(k, q, &mut ws.data, &mut points);
+        robots::compute_joint_jacobians(model, &ws.data, &mut ws.jac);
+        let bodies = self.pinned[k].iter().flat_map(|pin| {
+            let body = model.contacts[pin.contact].body;
+            std::iter::repeat_n(body, if pin.sole { 3 } else { 1 })
+        });
+        points
+            .into_iter()
+            .zip(bodies)
+            .map(|(p, body)| {
+                let mut j = Matrix3xX::zeros(model.nv);
+                robots::point_jacobian(model, &ws.jac, body, &p, &mut j);
+                (p, j)
+            })
+            .collect()
+    }
+
+    /// Analytic gradient of interval `k`'s sticking rows, in [`Problem::sticking_residual`]'s
+    /// order.
+    fn sticking_jacobian(&self, st: &State, k: usize, ws: &mut Workspace) -> Jac {
+        let model = self.kin.model;
+        let nv = model.nv;
+        let dt = self.dt(st, k);
+        let tau = 0.5 * dt;
+        let n = self.per_mode as f64;
+        let tv = self.t_var(self.kin.layout.knots[k].mode);
+        let (v, a) = (&st.v[k], &st.a[k]);
+        let delta: Vec<f64> = (0..nv)
+            .map(|j| v[j] * tau + 0.5 * a[j] * tau * tau)
+            .collect();
+        // dδ/dT through τ = T / 2N.
+        let ddelta: Vec<f64> = (0..nv).map(|j| (v[j] + a[j] * tau) / (2.0 * n)).collect();
+        let mut q = vec![0.0; model.nq];
+        robots::config::integrate(model, &st.kin.q[k], &delta, &mut q);
+        let at = self.pinned_point_jacobians(k, &st.kin.q[k], ws);
+        let mid = self.pinned_point_jacobians(k, &q, ws);
+        // The midpoint's Jacobians along q_k ⊕ ε and along δ: the base columns go through
+        // dIntegrate's base blocks, the joints' are identities.
+        let (dq, dd) = robots::config::integrate_base_jacobians(&delta);
+        let through = |j: &Matrix3xX<f64>, b: &Mat6| {
+            let mut out = j.clone();
+            let base = j.fixed_view::<3, 6>(0, 0) * b;
+            out.fixed_view_mut::<3, 6>(0, 0).copy_from(&base);
+            out
+        };
+        let ez = Vec3::z();
+        let mut jac: Jac = Vec::new();
+        let mut points = at.iter().zip(&mid);
+        for pin in &self.pinned[k] {
+            for ((p0, j0), (pm, jm)) in points.by_ref().take(if pin.sole { 3 } else { 1 }) {
+                let (jq, jd) = (through(jm, &dq), through(jm, &dd));
+                // The residual is r_m(pm) − r_0(p0) with r = R_ᵀ (p − o) in the holder's frame
+                // (the world when fixed).
+                let (rm, r0) = match pin.holder {
+                    None => (Mat3::identity(), Mat3::identity()),
+                    Some(s) => (
+                        rot_z_of(&self.om(st, k, s)).transpose(),
+                        rot_z_of(&st.kin.obj[k][s]).transpose(),
+                    ),
+                };
+                let mut entries: Vec<(usize, Vec3)> = Vec::new();
+                for j in 0..nv {
+                    let col = rm * jq.column(j) - r0 * j0.column(j);
+                    entries.push((self.kin.vars.robot(k, j), col));
+                    let dj = rm * jd.column(j);
+                    entries.push((self.v_var(k, j), dj * tau));
+                    entries.push((self.a_var(k, j), dj * (0.5 * tau * tau)));
+                }
+                entries.push((
+                    tv,
+                    rm * (&jd * nalgebra::DVector::from_column_slice(&ddelta)),
+                ));
+                if let Some(s) = pin.holder {
+                    let om = self.om(st, k, s);
+                    let o0 = st.kin.obj[k][s];
+                    // ∂r/∂o: −Rᵀ for the position, −Rᵀ (e_z × (p − o)) for the yaw.
+                    let dm: [Vec3; 4] = std::array::from_fn(|d| {
+                        if d < 3 {
+                            -(rm * Vec3::ith(d, 1.0))
+                        } else {
+                            -(rm * ez.cross(&(pm - v3_of(&om))))
+                        }
+                    });
+                    let d0: [Vec3; 4] = std::array::from_fn(|d| {
+                        if d < 3 {
+                            -(r0 * Vec3::ith(d, 1.0))
+                        } else {
+                            -(r0 * ez.cross(&(p0 - v3_of(&o0))))
+                        }
+                    });
+                    // om = o_k + w_k τ + (w_{k+1} − w_k) τ² / 2dt, with τ² / 2dt = dt / 8.
+                    let (c0, c1) = (tau - dt / 8.0, dt / 8.0);
+                    let (w0, w1) = (st.w[k][s], st.w[k + 1][s]);
+                    for d in 0..4 {
+                        entries.push((self.kin.vars.object(k, s, d), dm[d] - d0[d]));
+                        entries.push((self.w_var(k, s, d), dm[d] * c0));
+                        entries.push((self.w_var(k + 1, s, d), dm[d] * c1));
+                        let dom = (w0[d] / 2.0 + (w1[d] - w0[d]) / 8.0) / n;
+                        entries.push((tv, dm[d] * dom));
+                    }
+                }
+                let r = jac.len();
+                jac.extend([Vec::new(), Vec::new(), Vec::new()]);
+                scatter(&mut jac, r, 1.0, &entries);
+            }
+        }
+        jac.into_iter().map(merged).collect()
+    }
+
+    /// Pose of movable slot `s` at interval `k`'s midpoint (the trapezoid of the twists).
+    fn om(&self, st: &State, k: usize, s: usize) -> [f64; 4] {
+        let dt = self.dt(st, k);
+        let tau = 0.5 * dt;
+        let o0 = st.kin.obj[k][s];
+        let (w0, w1) = (st.w[k][s], st.w[k + 1][s]);
+        std::array::from_fn(|d| o0[d] + w0[d] * tau + (w1[d] - w0[d]) * tau * tau / (2.0 * dt))
     }
 
     /// `h_k − A_G(q_k) v_k / m`: the momentum variables are the kinematics' momentum.
@@ -751,41 +1017,6 @@ impl<'a> Problem<'a> {
                     what: What::Dynamics("centroidal map"),
                 },
             });
-        }
-    }
-
-    /// Adds `h` to variable `var` (one of interval `k`'s non-configuration variables).
-    fn nudge(&self, st: &mut State, k: usize, var: usize, h: f64) {
-        let nv = self.kin.model.nv;
-        if var >= self.dur_offset {
-            st.t[var - self.dur_offset] += h;
-        } else if var >= self.dyn_offset + self.dyn_stride * self.knots() {
-            for kk in [k, k + 1].into_iter().filter(|&kk| kk < self.knots()) {
-                for (i, fp) in self.forces[kk].iter().enumerate() {
-                    if (fp.offset..fp.offset + 3).contains(&var) {
-                        st.f[kk][i][var - fp.offset] += h;
-                        return;
-                    }
-                }
-            }
-        } else if var >= self.dyn_offset {
-            let rel = var - self.dyn_offset;
-            let (kk, j) = (rel / self.dyn_stride, rel % self.dyn_stride);
-            if j < nv {
-                st.v[kk][j] += h;
-            } else if j < 2 * nv {
-                st.a[kk][j - nv] += h;
-            } else if j < 2 * nv + 6 {
-                st.h[kk][j - 2 * nv] += h;
-            } else {
-                let x = j - 2 * nv - 6;
-                st.w[kk][x / 4][x % 4] += h;
-            }
-        } else {
-            let stride = self.kin.vars.stride;
-            let (kk, j) = (var / stride, var % stride);
-            let x = j - nv;
-            st.kin.obj[kk][x / 4][x % 4] += h;
         }
     }
 
@@ -1009,17 +1240,29 @@ impl<'a> Problem<'a> {
         }
     }
 
-    fn all(&self, st: &State, with_jac: bool) -> (Vec<Row>, Vec<Square>) {
+    /// The linearisation with the dynamics rows' gradients by finite differences (`scheme`),
+    /// in the order and with the values of [`Nlp::linearize`]: the oracle the analytic
+    /// gradients are tested against and the baseline of the linearisation bench.
+    pub fn linearize_by_differences(
+        &self,
+        st: &State,
+        scheme: Differences,
+    ) -> (Vec<Row>, Vec<Square>) {
+        self.all(st, Gradients::Differences(scheme))
+    }
+
+    fn all(&self, st: &State, grad: Gradients) -> (Vec<Row>, Vec<Square>) {
         let (mut rows, mut costs) = self.kin.linearize(&st.kin);
         let mut ws = Workspace {
             data: Data::new(self.kin.model),
             cm: Centroidal::new(self.kin.model),
+            jac: Jacobians::new(self.kin.model),
         };
         for k in 0..self.knots() {
             if k + 1 < self.knots() {
-                self.interval_rows(st, k, &mut ws, &mut rows, with_jac);
+                self.interval_rows(st, k, &mut ws, &mut rows, grad);
                 if self.settings.sticking {
-                    self.sticking_rows(st, k, &mut ws, &mut rows, with_jac);
+                    self.sticking_rows(st, k, &mut ws, &mut rows, grad);
                 }
             }
             self.knot_rows(st, k, &mut rows);
@@ -1111,9 +1354,41 @@ fn force_points(
     out
 }
 
+/// Kinematics workspaces, allocated once per linearisation.
 struct Workspace {
     data: Data,
     cm: Centroidal,
+    jac: Jacobians,
+}
+
+/// Adds `scale` times each (variable, vector) entry to rows `r0..r0 + 3`.
+fn scatter(jac: &mut Jac, r0: usize, scale: f64, entries: &[(usize, Vec3)]) {
+    for (var, x) in entries {
+        for d in 0..3 {
+            if x[d] != 0.0 {
+                jac[r0 + d].push((*var, scale * x[d]));
+            }
+        }
+    }
+}
+
+/// A row's gradient with each variable once (repeated entries summed, zeros dropped).
+fn merged(mut row: Vec<(usize, f64)>) -> Vec<(usize, f64)> {
+    row.sort_unstable_by_key(|e| e.0);
+    let mut out: Vec<(usize, f64)> = Vec::with_capacity(row.len());
+    for (var, x) in row {
+        match out.last_mut() {
+            Some(last) if last.0 == var => last.1 += x,
+            _ => out.push((var, x)),
+        }
+    }
+    out.retain(|e| e.1 != 0.0);
+    out
+}
+
+/// Rotation of an upright object pose (x, y, z, yaw).
+fn rot_z_of(p: &[f64; 4]) -> Mat3 {
+    crate::ik::problem::rot_z(p[3])
 }
 
 impl Nlp for Problem<'_> {
@@ -1124,11 +1399,11 @@ impl Nlp for Problem<'_> {
     }
 
     fn linearize(&self, state: &State) -> (Vec<Row>, Vec<Square>) {
-        self.all(state, true)
+        self.all(state, Gradients::Analytic)
     }
 
     fn values(&self, state: &State) -> Option<(Vec<Row>, Vec<Square>)> {
-        Some(self.all(state, false))
+        Some(self.all(state, Gradients::None))
     }
 
     fn step(&self, state: &State, delta: &[f64], scale: f64) -> State {
@@ -1258,16 +1533,22 @@ impl Nlp for Problem<'_> {
 mod tests {
     use scenes::program::{Limits, evaluate};
 
+    use super::{Differences, Problem, State};
+    use crate::ik::What;
+    use crate::sqp::Nlp;
+
     /// Every row's and cost's gradient against central differences of the state update, on
     /// a step with the box resting (knots 3 and 4) and on the box held up by the palms
     /// (knots 16 and 17).
     #[test]
     fn row_gradients_match_finite_differences() {
-        gradients(3, 3);
-        gradients(5, 16);
+        with_box_lift(3, |p, st| gradients(p, st, 3));
+        with_box_lift(5, |p, st| gradients(p, st, 16));
     }
 
-    fn gradients(modes: usize, knot: usize) {
+    /// The first `modes` modes of PPP2's reference plan (step, palms on the box, the box
+    /// lifted), set up for the TO from its kinematic check, handed to `f`.
+    fn with_box_lift(modes: usize, f: impl FnOnce(&Problem, &State)) {
         let lib = scenes::SceneLibrary::builtin().expect("scenes");
         let task = lib
             .task(
@@ -1295,7 +1576,11 @@ mod tests {
             &settings,
         )
         .expect("setup");
-        let st = crate::sqp::check::bump(&p, &st, 11, 0.02);
+        f(&p, &st);
+    }
+
+    fn gradients(p: &Problem, st: &State, knot: usize) {
+        let st = crate::sqp::check::bump(p, st, 11, 0.02);
         // Every variable of knots `knot` and `knot + 1` and the forces, twists, momentum and
         // durations around them; a joint at its limit is clamped by the step on one side, so
         // it gets no central difference.
@@ -1317,14 +1602,113 @@ mod tests {
             .chain(p.forces[k].iter().flat_map(|f| f.offset..f.offset + 3))
             .chain((0..p.modes).map(|m| p.t_var(m)))
             .collect();
-        let worst = crate::sqp::check::worst_gradient_error(&p, &st, &vars, |r| {
+        let worst = crate::sqp::check::worst_gradient_error(p, &st, &vars, |r| {
             !matches!(r.label.what, crate::ik::What::Collision(..))
         });
         assert!(
             worst.0 < 1e-4,
-            "{modes} modes, knot {knot}: worst gradient error {:e}: {}",
+            "knot {knot}: worst gradient error {:e}: {}",
             worst.0,
             worst.1
         );
+    }
+
+    /// A state far from the warm start: every variable bumped (configurations by up to
+    /// ±0.15 rad or m, which turns the base and the joints well off the check's poses), then
+    /// velocities, accelerations, momenta, twists and forces drawn afresh at the sizes a
+    /// solve passes through (rad/s and rad/s² of order one, forces of order the weight).
+    fn random_state(p: &Problem, st: &State, seed: u64) -> State {
+        let mut st = crate::sqp::check::bump(p, st, seed, 0.3);
+        let mut s = seed ^ 0x9e37_79b9_7f4a_7c15;
+        let mut uniform = |half: f64| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0) * half
+        };
+        for k in 0..p.knots() {
+            st.v[k].iter_mut().for_each(|x| *x = uniform(1.0));
+            st.a[k].iter_mut().for_each(|x| *x = uniform(2.0));
+            st.h[k].iter_mut().for_each(|x| *x = uniform(0.5));
+            st.w[k].iter_mut().flatten().for_each(|x| *x = uniform(0.5));
+            st.f[k].iter_mut().flatten().for_each(|x| *x = uniform(0.3));
+        }
+        st.t.iter_mut().for_each(|t| *t *= 1.0 + uniform(0.2));
+        st
+    }
+
+    /// Central-difference step: it balances truncation (h²) against rounding (ε/h), leaving
+    /// both near ε^(2/3) ≈ 4e-11 relative on the rows' unit-scale terms.
+    fn central_step() -> f64 {
+        f64::EPSILON.cbrt()
+    }
+
+    /// Every dynamics row family's analytic gradient against central differences of the
+    /// rows themselves (each configuration direction moved along the tangent, the others
+    /// along their coordinate) at random states: worst error relative to the row's largest
+    /// entry below 1e-6 (the task's bound, far above the step's 4e-11 floor). Each family
+    /// has to occur: the box lift has integration, velocity, momentum, object, centroidal-map
+    /// and sticking rows, palms on a movable face, a box resting on a fixed one and sticking
+    /// on both.
+    #[test]
+    fn analytic_dynamics_gradients_match_central_differences() {
+        with_box_lift(5, |p, st0| {
+            let mut worst: Vec<(&'static str, f64, String)> = Vec::new();
+            for seed in [3, 4] {
+                let st = random_state(p, st0, seed);
+                let (an, _) = p.linearize(&st);
+                let (fd, _) = p.linearize_by_differences(&st, Differences::Central(central_step()));
+                assert_eq!(an.len(), fd.len());
+                for (r, (a, f)) in an.iter().zip(&fd).enumerate() {
+                    assert_eq!(
+                        (a.value, &a.label.what, a.label.knot),
+                        (f.value, &f.label.what, f.label.knot),
+                        "row {r}"
+                    );
+                    let What::Dynamics(family) = a.label.what else {
+                        continue;
+                    };
+                    let dense = |jac: &[(usize, f64)]| {
+                        let mut m = std::collections::BTreeMap::new();
+                        for &(i, x) in jac {
+                            *m.entry(i).or_insert(0.0) += x;
+                        }
+                        m
+                    };
+                    let (da, df) = (dense(&a.jac), dense(&f.jac));
+                    let scale = df.values().fold(0.0f64, |m, x| m.max(x.abs()));
+                    let err = da
+                        .keys()
+                        .chain(df.keys())
+                        .map(|i| (da.get(i).unwrap_or(&0.0) - df.get(i).unwrap_or(&0.0)).abs())
+                        .fold(0.0, f64::max)
+                        / scale.max(f64::MIN_POSITIVE);
+                    let entry = match worst.iter_mut().find(|w| w.0 == family) {
+                        Some(e) => e,
+                        None => {
+                            worst.push((family, 0.0, String::new()));
+                            worst.last_mut().expect("pushed")
+                        }
+                    };
+                    if err > entry.1 {
+                        *entry = (family, err, format!("row {r} {:?}", a.label));
+                    }
+                }
+            }
+            eprintln!("worst relative gradient error per row family: {worst:?}");
+            for family in [
+                "integration",
+                "velocity",
+                "momentum",
+                "object",
+                "centroidal map",
+                "sticking",
+            ] {
+                assert!(worst.iter().any(|w| w.0 == family), "no {family} rows");
+            }
+            for (family, err, at) in &worst {
+                assert!(*err < 1e-6, "{family}: relative error {err:e} at {at}");
+            }
+        });
     }
 }
