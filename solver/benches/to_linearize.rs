@@ -3,7 +3,10 @@
 //! longer prefixes of it, with the dynamics rows' gradients by forward differences (how the
 //! TO linearised before) and analytic, at the warm start. One core. Run with
 //! `cargo bench -p solver --bench to_linearize`; `LINEARIZE_BENCH_MODES=3,5,9` picks the
-//! prefixes (default 5, the box lift, and 9).
+//! prefixes (default 5, the box lift, and 9). Columns: the kinematic rows alone (analytic in
+//! both, shared), the whole linearisation with forward differences and analytic, their
+//! ratio, the ratio of the dynamics parts alone (whole less kinematic), and the largest
+//! difference between the two gradients (the forward differences' own error).
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -49,8 +52,17 @@ fn main() {
     let model = robots::g1::model();
     let settings = solver::to::Settings::default();
     println!(
-        "{:<10} {:>5} {:>6} {:>6} {:>12} {:>12} {:>8} {:>12}",
-        "plan", "knots", "vars", "rows", "FD ms", "analytic ms", "speedup", "max |Δ grad|"
+        "{:<10} {:>5} {:>6} {:>6} {:>9} {:>9} {:>12} {:>8} {:>8} {:>12}",
+        "plan",
+        "knots",
+        "vars",
+        "rows",
+        "kin ms",
+        "FD ms",
+        "analytic ms",
+        "speedup",
+        "dyn x",
+        "max |Δ grad|"
     );
     for modes in prefixes {
         let mut plan = full.clone();
@@ -73,6 +85,10 @@ fn main() {
         let an = time_ms(|| {
             std::hint::black_box(p.linearize(&st));
         });
+        // The kinematic rows (collision, contacts, limits) are analytic in both and shared.
+        let kin = time_ms(|| {
+            std::hint::black_box(p.kin.linearize(&st.kin));
+        });
         // How far the forward differences are from the analytic gradients (their own error).
         let ((ra, _), (rf, _)) = (p.linearize(&st), p.linearize_by_differences(&st, fd_step));
         let worst = ra
@@ -89,14 +105,16 @@ fn main() {
             })
             .fold(0.0f64, f64::max);
         println!(
-            "{:<10} {:>5} {:>6} {:>6} {:>12.2} {:>12.2} {:>8.1} {:>12.2e}",
+            "{:<10} {:>5} {:>6} {:>6} {:>9.2} {:>9.2} {:>12.2} {:>8.1} {:>8.1} {:>12.2e}",
             format!("PPP2 x{modes}"),
             p.knots(),
             p.n(),
             ra.len(),
+            kin,
             fd,
             an,
             fd / an,
+            (fd - kin) / (an - kin).max(1e-9),
             worst
         );
     }
