@@ -619,18 +619,26 @@ impl<'a> Problem<'a> {
             jac[r].push((self.a_var(k, j), -dt));
             jac[r].push((tv, -a[j] * ddt));
         }
-        // The wrenches and their derivatives, each as (variable, vector) entries.
+        // The wrenches on the robot and on every movable object, with their derivatives.
         let w0 = self.weight();
         let ez = Vec3::z();
         let obj_xyz = |s: usize| v3_of(&st.kin.obj[k][s]);
-        let mut force = Vec3::new(0.0, 0.0, -w0);
-        let mut torque = Vec3::zeros();
-        let (mut dforce, mut dtorque) = (Vec::new(), Vec::new());
-        let mut obj_force: Vec<Vec3> = (0..ns)
-            .map(|s| Vec3::new(0.0, 0.0, -self.objects[s].0 * GRAVITY))
+        let mut robot = Sink::new(Vec3::new(0.0, 0.0, -w0), nv);
+        let mut objects: Vec<Sink> = (0..ns)
+            .map(|s| Sink::new(Vec3::new(0.0, 0.0, -self.objects[s].0 * GRAVITY), nv))
             .collect();
-        let mut obj_torque = vec![Vec3::zeros(); ns];
-        let (mut dobj_force, mut dobj_torque) = (vec![Vec::new(); ns], vec![Vec::new(); ns]);
+        // The CoM's Jacobian: the map's linear rows over the mass.
+        let com_jac: Matrix3xX<f64> = ki.ag.fixed_rows::<3>(0) / self.mass;
+        let robot_center = Motion {
+            robot: Some(&com_jac),
+            coords: Vec::new(),
+        };
+        let object_center = |s: usize| Motion {
+            robot: None,
+            coords: (0..3)
+                .map(|d| (self.kin.vars.object(k, s, d), Vec3::ith(d, 1.0)))
+                .collect(),
+        };
         for (i, fp) in self.forces[k].iter().enumerate() {
             let axes = self.face_axes(&st.kin, k, &fp.face);
             let f = axes * v3(st.f[k][i]) * w0;
@@ -641,103 +649,50 @@ impl<'a> Problem<'a> {
                 // The face turns with its holder's yaw: d(R_z(ψ) x)/dψ = e_z × R_z(ψ) x.
                 df.push((self.kin.vars.object(k, h, 3), ez.cross(&f)));
             }
-            let (point, dp): (Vec3, Vec<(usize, Vec3)>) = match fp.anchor {
+            let (point, dp) = match fp.anchor {
                 Anchor::OnObject { slot, local } => {
                     let pose = object_pose(&st.kin.obj[k][slot]);
                     let arm = pose.rot * local;
-                    let mut dp: Vec<(usize, Vec3)> = (0..3)
-                        .map(|d| (self.kin.vars.object(k, slot, d), Vec3::ith(d, 1.0)))
-                        .collect();
-                    dp.push((self.kin.vars.object(k, slot, 3), ez.cross(&arm)));
-                    (pose.trans + arm, dp)
+                    let mut m = object_center(slot);
+                    m.coords
+                        .push((self.kin.vars.object(k, slot, 3), ez.cross(&arm)));
+                    (pose.trans + arm, m)
                 }
                 _ => (
                     ki.points[i],
-                    (0..nv)
-                        .map(|j| {
-                            (
-                                self.kin.vars.robot(k, j),
-                                ki.point_jac[i].column(j).into_owned(),
-                            )
-                        })
-                        .collect(),
+                    Motion {
+                        robot: Some(&ki.point_jac[i]),
+                        coords: Vec::new(),
+                    },
                 ),
             };
-            // `sign` times the force at `point`, taken about `center` (moving with `dc`).
-            let wrench = |sign: f64,
-                          center: Vec3,
-                          dc: &[(usize, Vec3)],
-                          fo: &mut Vec3,
-                          to: &mut Vec3,
-                          dfo: &mut Vec<(usize, Vec3)>,
-                          dto: &mut Vec<(usize, Vec3)>| {
-                let arm = point - center;
-                *fo += f * sign;
-                *to += arm.cross(&f) * sign;
-                dfo.extend(df.iter().map(|(v, x)| (*v, x * sign)));
-                dto.extend(df.iter().map(|(v, x)| (*v, arm.cross(x) * sign)));
-                // d(arm) × f = −f × d(arm).
-                dto.extend(dp.iter().map(|(v, x)| (*v, f.cross(x) * -sign)));
-                dto.extend(dc.iter().map(|(v, x)| (*v, f.cross(x) * sign)));
-            };
-            let object_center = |s: usize| -> Vec<(usize, Vec3)> {
-                (0..3)
-                    .map(|d| (self.kin.vars.object(k, s, d), Vec3::ith(d, 1.0)))
-                    .collect()
+            let force = Force {
+                f,
+                df: &df,
+                point,
+                dp: &dp,
             };
             match fp.on {
-                None => {
-                    let dc: Vec<(usize, Vec3)> = (0..nv)
-                        .map(|j| {
-                            let col = ki.ag.fixed_view::<3, 1>(0, j).into_owned() / self.mass;
-                            (self.kin.vars.robot(k, j), col)
-                        })
-                        .collect();
-                    wrench(
-                        1.0,
-                        ki.com,
-                        &dc,
-                        &mut force,
-                        &mut torque,
-                        &mut dforce,
-                        &mut dtorque,
-                    );
-                }
-                Some(s) => wrench(
-                    1.0,
-                    obj_xyz(s),
-                    &object_center(s),
-                    &mut obj_force[s],
-                    &mut obj_torque[s],
-                    &mut dobj_force[s],
-                    &mut dobj_torque[s],
-                ),
+                None => robot.add(1.0, &force, ki.com, &robot_center),
+                Some(s) => objects[s].add(1.0, &force, obj_xyz(s), &object_center(s)),
             }
             if let Some(h) = fp.face.slot {
-                wrench(
-                    -1.0,
-                    obj_xyz(h),
-                    &object_center(h),
-                    &mut obj_force[h],
-                    &mut obj_torque[h],
-                    &mut dobj_force[h],
-                    &mut dobj_torque[h],
-                );
+                objects[h].add(-1.0, &force, obj_xyz(h), &object_center(h));
             }
         }
+        let robot_var = |j: usize| self.kin.vars.robot(k, j);
         let r0 = 2 * nv;
         let m = self.mass;
         for r in 0..3 {
             jac[r0 + r].push((self.h_var(k + 1, r), 1.0));
             jac[r0 + r].push((self.h_var(k, r), -1.0));
-            jac[r0 + r].push((tv, -force[r] / m * ddt));
+            jac[r0 + r].push((tv, -robot.force[r] / m * ddt));
             jac[r0 + 3 + r].push((self.h_var(k + 1, 3 + r), 1.0));
             jac[r0 + 3 + r].push((self.h_var(k, 3 + r), -1.0));
-            jac[r0 + 3 + r].push((tv, -torque[r] / m * ddt));
+            jac[r0 + 3 + r].push((tv, -robot.torque[r] / m * ddt));
         }
-        scatter(&mut jac, r0, -dt / m, &dforce);
-        scatter(&mut jac, r0 + 3, -dt / m, &dtorque);
-        for s in 0..ns {
+        robot.scatter(&mut jac, r0, -dt / m, robot_var);
+        for (s, obj) in objects.iter().enumerate() {
             let o0 = 2 * nv + 6 + 10 * s;
             let (t0, t1) = (st.w[k][s], st.w[k + 1][s]);
             for d in 0..4 {
@@ -750,19 +705,21 @@ impl<'a> Problem<'a> {
                 ]);
             }
             let (mass, inertia) = self.objects[s];
+            // The angular rows are scaled by 1/(m r) where the linear ones are by 1/m.
             let mr = mass * self.radius[s];
             for r in 0..3 {
                 jac[o0 + 4 + r].extend([
                     (self.w_var(k + 1, s, r), 1.0),
                     (self.w_var(k, s, r), -1.0),
-                    (tv, -obj_force[s][r] / mass * ddt),
+                    (tv, -obj.force[r] / mass * ddt),
                 ]);
-                jac[o0 + 7 + r].push((tv, -obj_torque[s][r] / mr * ddt));
+                jac[o0 + 7 + r].push((tv, -obj.torque[r] / mr * ddt));
             }
             jac[o0 + 9].push((self.w_var(k + 1, s, 3), inertia[2] / mr));
             jac[o0 + 9].push((self.w_var(k, s, 3), -inertia[2] / mr));
-            scatter(&mut jac, o0 + 4, -dt / mass, &dobj_force[s]);
-            scatter(&mut jac, o0 + 7, -dt / mr, &dobj_torque[s]);
+            scatter(&mut jac, o0 + 4, -dt / mass, &obj.dforce);
+            scatter(&mut jac, o0 + 7, -dt / mr, &obj.dtorque);
+            scatter_dense(&mut jac, o0 + 7, -dt / mr, &obj.dtorque_q, robot_var);
         }
         jac.into_iter().map(merged).collect()
     }
@@ -932,13 +889,6 @@ impl<'a> Problem<'a> {
                     ),
                 };
                 let mut entries: Vec<(usize, Vec3)> = Vec::new();
-                for j in 0..nv {
-                    let col = rm * jq.column(j) - r0 * j0.column(j);
-                    entries.push((self.kin.vars.robot(k, j), col));
-                    let dj = rm * jd.column(j);
-                    entries.push((self.v_var(k, j), dj * tau));
-                    entries.push((self.a_var(k, j), dj * (0.5 * tau * tau)));
-                }
                 entries.push((
                     tv,
                     rm * (&jd * nalgebra::DVector::from_column_slice(&ddelta)),
@@ -975,6 +925,11 @@ impl<'a> Problem<'a> {
                 let r = jac.len();
                 jac.extend([Vec::new(), Vec::new(), Vec::new()]);
                 scatter(&mut jac, r, 1.0, &entries);
+                let jd = rm * jd;
+                let jq = rm * jq - r0 * j0;
+                scatter_dense(&mut jac, r, 1.0, &jq, |j| self.kin.vars.robot(k, j));
+                scatter_dense(&mut jac, r, tau, &jd, |j| self.v_var(k, j));
+                scatter_dense(&mut jac, r, 0.5 * tau * tau, &jd, |j| self.a_var(k, j));
             }
         }
         jac.into_iter().map(merged).collect()
@@ -1359,6 +1314,95 @@ struct Workspace {
     data: Data,
     cm: Centroidal,
     jac: Jacobians,
+}
+
+/// How a point moves with the variables: densely along the knot's robot tangent (a
+/// 3 × nv Jacobian) and sparsely along other coordinates.
+struct Motion<'m> {
+    /// Jacobian along the robot tangent of the knot, if the point is on the robot.
+    robot: Option<&'m Matrix3xX<f64>>,
+    /// (variable, derivative) along other coordinates.
+    coords: Vec<(usize, Vec3)>,
+}
+
+/// A contact force at its point, with their derivatives.
+struct Force<'m> {
+    /// World force, N.
+    f: Vec3,
+    /// (variable, derivative) of the force.
+    df: &'m [(usize, Vec3)],
+    /// World point it acts at.
+    point: Vec3,
+    /// How the point moves.
+    dp: &'m Motion<'m>,
+}
+
+/// The wrench on one body (the robot about its CoM, an object about its centre), summed over
+/// forces, with its derivatives.
+struct Sink {
+    force: Vec3,
+    torque: Vec3,
+    dforce: Vec<(usize, Vec3)>,
+    dtorque: Vec<(usize, Vec3)>,
+    /// Torque's derivative along the knot's robot tangent.
+    dtorque_q: Matrix3xX<f64>,
+}
+
+impl Sink {
+    fn new(weight: Vec3, nv: usize) -> Self {
+        Sink {
+            force: weight,
+            torque: Vec3::zeros(),
+            dforce: Vec::new(),
+            dtorque: Vec::new(),
+            dtorque_q: Matrix3xX::zeros(nv),
+        }
+    }
+
+    /// Adds `sign` times the force about `center` (which moves as `dc`).
+    fn add(&mut self, sign: f64, fo: &Force, center: Vec3, dc: &Motion) {
+        let (f, arm) = (fo.f, fo.point - center);
+        self.force += f * sign;
+        self.torque += arm.cross(&f) * sign;
+        self.dforce
+            .extend(fo.df.iter().map(|(v, x)| (*v, x * sign)));
+        self.dtorque
+            .extend(fo.df.iter().map(|(v, x)| (*v, arm.cross(x) * sign)));
+        // d(arm) × f = −[f]× d(arm), with d(arm) = dp − dc.
+        let fx = robots::spatial::skew(&f) * sign;
+        for (m, s) in [(fo.dp, -1.0), (dc, 1.0)] {
+            self.dtorque
+                .extend(m.coords.iter().map(|(v, x)| (*v, fx * x * s)));
+            if let Some(j) = m.robot {
+                self.dtorque_q += fx * j * s;
+            }
+        }
+    }
+
+    /// The force's derivative into rows `r0..r0 + 3` and the torque's into the next three,
+    /// both times `scale` (the robot's layout).
+    fn scatter(&self, jac: &mut Jac, r0: usize, scale: f64, robot_var: impl Fn(usize) -> usize) {
+        scatter(jac, r0, scale, &self.dforce);
+        scatter(jac, r0 + 3, scale, &self.dtorque);
+        scatter_dense(jac, r0 + 3, scale, &self.dtorque_q, robot_var);
+    }
+}
+
+/// Adds `scale` times the 3 × nv `m` to rows `r0..r0 + 3`, column `j` on `var(j)`.
+fn scatter_dense(
+    jac: &mut Jac,
+    r0: usize,
+    scale: f64,
+    m: &Matrix3xX<f64>,
+    var: impl Fn(usize) -> usize,
+) {
+    for (j, col) in m.column_iter().enumerate() {
+        for d in 0..3 {
+            if col[d] != 0.0 {
+                jac[r0 + d].push((var(j), scale * col[d]));
+            }
+        }
+    }
 }
 
 /// Adds `scale` times each (variable, vector) entry to rows `r0..r0 + 3`.
