@@ -42,6 +42,7 @@ fn kinematics_calls_do_not_allocate() {
     );
     let mut j6 = Matrix6xX::zeros(m.nv);
     let mut j3 = Matrix3xX::zeros(m.nv);
+    let v = vec![0.01; m.nv];
     let before = allocations();
     for _ in 0..10 {
         robots::forward_kinematics(&m, &mut data, &q);
@@ -53,17 +54,19 @@ fn kinematics_calls_do_not_allocate() {
         robots::com_jacobian(&m, &data, &mut com);
         robots::centroidal_map(&m, &data, &mut cen);
     }
+    robots::centroidal_momentum_derivative(&m, &data, &mut cen, &v);
     let during_kinematics = allocations() - before;
     let mut next = q.clone();
-    let v = vec![0.01; m.nv];
     let mut back = vec![0.0; m.nv];
     let before_config = allocations();
     robots::config::integrate(&m, &q, &v, &mut next);
     robots::config::difference(&m, &q, &next, &mut back);
+    let _ = robots::config::integrate_base_jacobians(&v);
+    let _ = robots::config::difference_base_jacobians(&q, &next);
     assert_eq!(
         allocations() - before_config,
         0,
-        "integrate/difference allocate"
+        "integrate/difference and their Jacobians allocate"
     );
     assert_eq!(during_kinematics, 0, "the kinematics calls allocate");
     // The counter works: a workspace does allocate.
