@@ -1586,8 +1586,9 @@ mod tests {
     /// (knots 16 and 17).
     #[test]
     fn row_gradients_match_finite_differences() {
-        with_box_lift(3, |p, st| gradients(p, st, 3));
-        with_box_lift(5, |p, st| gradients(p, st, 16));
+        let bumped = |p: &Problem, st: &State| crate::sqp::check::bump(p, st, 11, 0.02);
+        with_box_lift(3, |p, st| gradients(p, &bumped(p, st), 3, 1e-4));
+        with_box_lift(5, |p, st| gradients(p, &bumped(p, st), 16, 1e-4));
     }
 
     /// The first `modes` modes of PPP2's reference plan (step, palms on the box, the box
@@ -1623,8 +1624,14 @@ mod tests {
         f(&p, &st);
     }
 
-    fn gradients(p: &Problem, st: &State, knot: usize) {
-        let st = crate::sqp::check::bump(p, st, 11, 0.02);
+    /// Every row and cost (collisions aside: their witness points jump) at a random state,
+    /// through the state update, on the knots where the palms hold the box up.
+    #[test]
+    fn every_row_matches_central_differences_at_a_random_state() {
+        with_box_lift(5, |p, st| gradients(p, &random_state(p, st, 5), 16, 1e-6));
+    }
+
+    fn gradients(p: &Problem, st: &State, knot: usize, tol: f64) {
         // Every variable of knots `knot` and `knot + 1` and the forces, twists, momentum and
         // durations around them; a joint at its limit is clamped by the step on one side, so
         // it gets no central difference.
@@ -1646,11 +1653,11 @@ mod tests {
             .chain(p.forces[k].iter().flat_map(|f| f.offset..f.offset + 3))
             .chain((0..p.modes).map(|m| p.t_var(m)))
             .collect();
-        let worst = crate::sqp::check::worst_gradient_error(p, &st, &vars, |r| {
+        let worst = crate::sqp::check::worst_gradient_error(p, st, &vars, |r| {
             !matches!(r.label.what, crate::ik::What::Collision(..))
         });
         assert!(
-            worst.0 < 1e-4,
+            worst.0 < tol,
             "knot {knot}: worst gradient error {:e}: {}",
             worst.0,
             worst.1
