@@ -2,8 +2,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::scene::{ChannelKind, Scene};
-
 /// The value of one channel in one mode. `contact_type` is always 1 (unilateral sticking).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -144,23 +142,5 @@ impl ContactPlan {
     /// A stable key of the mode sequence (plans with equal keys are the same plan).
     pub fn key(&self) -> String {
         self.to_json().to_string()
-    }
-}
-
-/// Checks that a value has the arity its channel needs; returns a message naming what is wrong.
-pub fn check_arity(scene: &Scene, channel: usize, value: &ContactValue) -> Result<(), String> {
-    let ch = &scene.channels[channel];
-    match (ch.kind, value) {
-        (_, ContactValue::Free) => Ok(()),
-        (ChannelKind::Sole | ChannelKind::Ee, ContactValue::Env { .. }) => Ok(()),
-        (ChannelKind::Object(_), ContactValue::Object { .. }) => Ok(()),
-        (ChannelKind::Object(_), v) => Err(format!(
-            "channel '{}' is an object channel: its values are () or (self_id, env_id, 1), not {v}",
-            ch.name
-        )),
-        (_, v) => Err(format!(
-            "channel '{}' takes () or (env_id, 1), not {v}",
-            ch.name
-        )),
     }
 }

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::contact::{ContactPlan, ContactValue, check_arity};
+use crate::contact::{ContactPlan, ContactValue};
 use crate::scene::{ChannelKind, LEFT_EE, LEFT_SOLE, RIGHT_EE, RIGHT_SOLE, Scene};
 
 /// The most modes a plan may have after expansion.
@@ -307,4 +307,22 @@ fn supports_transitively(
             .map(|f| f.object);
     }
     false
+}
+
+/// Checks that a value has the arity its channel needs; returns a message naming what is wrong.
+pub fn check_arity(scene: &Scene, channel: usize, value: &ContactValue) -> Result<(), String> {
+    let ch = &scene.channels[channel];
+    match (ch.kind, value) {
+        (_, ContactValue::Free) => Ok(()),
+        (ChannelKind::Sole | ChannelKind::Ee, ContactValue::Env { .. }) => Ok(()),
+        (ChannelKind::Object(_), ContactValue::Object { .. }) => Ok(()),
+        (ChannelKind::Object(_), v) => Err(format!(
+            "channel '{}' is an object channel: its values are () or (self_id, env_id, 1), not {v}",
+            ch.name
+        )),
+        (_, v) => Err(format!(
+            "channel '{}' takes () or (env_id, 1), not {v}",
+            ch.name
+        )),
+    }
 }

@@ -1,9 +1,6 @@
 //! The helpers plan programs call: `get_initial_mode`, `walk`, `append_mode`.
 
-use std::cell::RefCell;
-
 use anyhow::anyhow;
-use starlark::any::ProvidesStaticType;
 use starlark::collections::SmallMap;
 use starlark::environment::GlobalsBuilder;
 use starlark::eval::Evaluator;
@@ -13,35 +10,10 @@ use starlark::values::list::{AllocList, ListRef};
 use starlark::values::none::NoneType;
 use starlark::values::{Heap, Value};
 
-use super::Limits;
 use super::convert::{contact_from_value, contact_to_value};
+use super::ctx::{Ctx, Event};
 use crate::contact::{ContactValue, ModeSource};
 use crate::scene::{LEFT_SOLE, RIGHT_SOLE, Scene};
-
-/// One helper call that grew the plan: modes `start..start + count` came from `source`.
-pub(crate) struct Event {
-    pub start: usize,
-    pub count: usize,
-    pub source: ModeSource,
-}
-
-/// Host data the helpers read, reached through `Evaluator::extra`.
-#[derive(ProvidesStaticType)]
-pub(crate) struct Ctx {
-    pub scene: Scene,
-    pub limits: Limits,
-    pub events: RefCell<Vec<Event>>,
-}
-
-impl Ctx {
-    pub fn new(scene: &Scene, limits: &Limits) -> Ctx {
-        Ctx {
-            scene: scene.clone(),
-            limits: *limits,
-            events: RefCell::new(Vec::new()),
-        }
-    }
-}
 
 fn ctx<'a>(eval: &'a Evaluator) -> anyhow::Result<&'a Ctx> {
     eval.extra

@@ -5,7 +5,7 @@ use starlark::values::list::{AllocList, ListRef};
 use starlark::values::tuple::{AllocTuple, TupleRef};
 use starlark::values::{FrozenHeap, FrozenValue, Heap, Value};
 
-use super::api::Ctx;
+use super::ctx::Ctx;
 use super::{ErrorKind, Limits, ProgramError};
 use crate::contact::{ContactPlan, ContactValue, Mode, ModeSource};
 use crate::scene::{ChannelKind, Scene};

@@ -9,6 +9,7 @@
 
 mod api;
 mod convert;
+mod ctx;
 pub mod isolate;
 mod precheck;
 mod recursion;
@@ -221,7 +222,7 @@ pub fn evaluate(
         .map_err(|e| convert::starlark_error(ErrorKind::Syntax, &e, off))?;
     recursion::reject_recursion(&ast, off)?;
     let globals = globals();
-    let ctx = api::Ctx::new(scene, limits);
+    let ctx = ctx::Ctx::new(scene, limits);
     let deadline = t0 + limits.wall;
     let (plan, steps) = Module::with_temp_heap(|module| {
         let mut eval = Evaluator::new(&module);
