@@ -316,13 +316,21 @@ Movable objects (each needs its own channel): "white_box""#;
         assert_eq!(ours, paper);
     }
 
-    /// Where the paper source is present (CI has ../shared), compare with its verbatim block.
+    /// Where the paper source is present, compare with its verbatim block. CI always has
+    /// ../shared and requires it (MOTIONDISCO_REQUIRE_SHARED=1); elsewhere a missing source
+    /// is said on the terminal (`eprintln!` would be captured and never shown).
     #[test]
     fn data_lines_equal_the_paper_source_when_present() {
+        use std::io::Write;
         let tex = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../../shared/paper/motiondisco.tex");
         let Ok(text) = std::fs::read_to_string(&tex) else {
-            eprintln!("skipped: {} not present", tex.display());
+            assert!(
+                std::env::var("MOTIONDISCO_REQUIRE_SHARED").as_deref() != Ok("1"),
+                "MOTIONDISCO_REQUIRE_SHARED=1 but the paper source {} is missing",
+                tex.display()
+            );
+            let _ = writeln!(std::io::stderr(), "skipped: {} not present", tex.display());
             return;
         };
         let start = text

@@ -2,6 +2,7 @@
 //! read back and checked in Python (pyarrow, numpy), exports loaded with numpy, a killed sweep
 //! resumed and a sharded one, both to the same dataset as one uninterrupted run.
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::OnceLock;
@@ -88,7 +89,10 @@ fn pyarrow_available() -> bool {
             "MOTIONDISCO_REQUIRE_PYARROW=1 but `{} -c 'import pyarrow, numpy'` fails: pip install pyarrow numpy",
             python()
         );
-        eprintln!(
+        // Straight to the terminal: `eprintln!` is captured, and a passing test's output
+        // is never shown.
+        let _ = writeln!(
+            std::io::stderr(),
             "skipped the Python checks: pyarrow is not installed (pip install pyarrow numpy)"
         );
     }

@@ -31,27 +31,45 @@ fn pinocchio_available() -> bool {
             "MOTIONDISCO_REQUIRE_PIN=1 but `{} -c 'import pinocchio'` fails: pip install pin",
             python()
         );
-        eprintln!("skipped: Pinocchio is not installed (pip install pin)");
+        skipped("Pinocchio is not installed (pip install pin)");
     }
     ok
+}
+
+/// Says on the terminal why a test passes without checking anything: `eprintln!` would be
+/// captured, and a passing test's captured output is never shown.
+fn skipped(why: &str) {
+    let _ = writeln!(std::io::stderr(), "skipped: {why}");
 }
 
 fn manifest() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// Where the official G1 files are (CI has ../shared beside the clone).
+/// Where the official G1 files are (CI has ../shared beside the clone). Missing, the tests
+/// that need them fail where they are required (MOTIONDISCO_REQUIRE_SHARED=1, which
+/// `.ci/run` sets, or `CI`), and elsewhere pass saying so on the terminal.
 fn reference_urdf() -> Option<PathBuf> {
     let dir = std::env::var_os("MOTIONDISCO_G1_REFERENCE")
         .map(PathBuf::from)
         .unwrap_or_else(|| manifest().join("../../shared/reference/g1"));
     let p = dir.join("g1_29dof_rev_1_0.urdf");
     if p.exists() {
-        Some(p)
-    } else {
-        eprintln!("skipped: {} not present", p.display());
-        None
+        return Some(p);
     }
+    let required = std::env::var("MOTIONDISCO_REQUIRE_SHARED").as_deref() == Ok("1")
+        || std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false");
+    assert!(
+        !required,
+        "the official G1 URDF {} is missing, and CI requires it (../shared/reference/g1 \
+         beside the clone, or MOTIONDISCO_G1_REFERENCE)",
+        p.display()
+    );
+    skipped(&format!(
+        "the official G1 URDF {} is missing (set MOTIONDISCO_G1_REFERENCE to its directory)",
+        p.display()
+    ));
+    None
 }
 
 fn run_pinocchio(urdf: &Path, model: &Model, pairs: &[(Vec<f64>, Vec<f64>)]) -> Value {

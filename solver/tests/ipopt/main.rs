@@ -6,6 +6,7 @@
 //! `.ci/run` installs `casadi` and sets MOTIONDISCO_REQUIRE_CASADI=1, so in CI a missing
 //! CasADi is a failure; on a machine without it the test says so on stderr and passes.
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
@@ -28,7 +29,12 @@ fn casadi_available() -> bool {
             "MOTIONDISCO_REQUIRE_CASADI=1 but `{} -c 'import casadi, numpy'` fails: pip install casadi numpy",
             python()
         );
-        eprintln!("skipped: CasADi is not installed (pip install casadi numpy)");
+        // Straight to the terminal: `eprintln!` is captured, and a passing test's output
+        // is never shown.
+        let _ = writeln!(
+            std::io::stderr(),
+            "skipped: CasADi is not installed (pip install casadi numpy)"
+        );
     }
     ok
 }
