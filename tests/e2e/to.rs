@@ -108,13 +108,12 @@ fn a_search_to_the_to_stage_finds_valid_nodes_and_their_costs() {
     assert!(v["best_cost"].as_f64().is_some() && v["first_valid_s"].as_f64().is_some());
 }
 
-/// With the builtin backend the search finds a valid plan for PPP2 within a 40-node
-/// budget. The wall-time budget of 1 s ends the search after its first
-/// batch (the check comes before each batch), which keeps CI to one whole-plan TO: the
-/// first proposal, the builtin's step-up template, is valid and the rest of the batch
-/// repeats it.
+/// With the builtin backend the first child of a PPP2 search, the builtin's step-up template,
+/// is valid: a one-node budget makes the first batch that one proposal, so the search runs
+/// one whole-plan TO and stops on its node budget.
 #[test]
-fn the_builtin_search_finds_a_valid_ppp2_plan_within_40_nodes() {
+#[ignore = "slow: a whole-plan TO of PPP2 through the binary, 483 s in the test build, run by bench/slow-tests"]
+fn the_builtin_searchs_first_ppp2_child_is_valid() {
     let dir = std::env::temp_dir().join(format!("motiondisco-ppp2-valid-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
     let d = dir.to_str().unwrap();
@@ -124,8 +123,6 @@ fn the_builtin_search_finds_a_valid_ppp2_plan_within_40_nodes() {
         "--backend",
         "builtin",
         "--budget",
-        "40",
-        "--wall-time",
         "1",
         "--seed",
         "0",
@@ -135,22 +132,19 @@ fn the_builtin_search_finds_a_valid_ppp2_plan_within_40_nodes() {
         "--out",
         d,
     ]);
-    assert_eq!(v["stop"], "wall_time", "{v}");
-    assert!(v["valid"].as_u64().unwrap() >= 1, "{v}");
+    assert_eq!(v["stop"], "nodes", "{v}");
+    assert_eq!((v["nodes"].as_u64(), v["valid"].as_u64()), (Some(1), Some(1)), "{v}");
     let first = v["first_valid_node"].as_u64().expect("a first valid node");
     let rows = datasets::nodes::read_summary(
         &dir.join("meta/nodes/parkour_pick_place_2.default.place_box_on_table.s0.parquet"),
     )
     .expect("nodes table");
     std::fs::remove_dir_all(&dir).ok();
-    // The valid node counts among the first 40 evaluated children.
+    // The two roots (one per island), then the one evaluated child.
     let evaluated: Vec<_> = rows.iter().filter(|r| r.evaluated()).collect();
-    let at = evaluated
-        .iter()
-        .position(|r| r.node_id == first)
-        .expect("the first valid node is an evaluated child");
-    assert!(at < 40, "valid at evaluated child {}", at + 1);
-    let r = evaluated[at];
+    assert_eq!(evaluated.len(), 1, "{rows:?}");
+    let r = evaluated[0];
+    assert_eq!(r.node_id, first, "{r:?}");
     assert_eq!(r.band, "valid", "{r:?}");
     // Valid scores lie above the ik band's top (2).
     assert!(r.score > 2.0, "{r:?}");

@@ -474,6 +474,7 @@ fn palms_stick_in_the_frame_of_the_object_they_hold() {
 
 /// A step with the box at rest: standing, one foot lifted, set down again.
 #[test]
+#[ignore = "slow: a 3-mode TO (PPP2's first step), 35-44 s in the test build, run by bench/slow-tests"]
 fn a_step_converges_and_its_physics_holds() {
     let t = task("parkour_pick_place_2/default/place_box_on_table");
     let model = robots::g1::model();
@@ -493,6 +494,7 @@ fn a_step_converges_and_its_physics_holds() {
 /// A step, the palms on the box, the box lifted off the floor: the palms squeeze it enough
 /// for friction to carry its weight.
 #[test]
+#[ignore = "slow: a 5-mode TO (PPP2 through the lift), 37-66 s in the test build, run by bench/slow-tests"]
 fn lifting_the_box_converges_and_its_physics_holds() {
     let t = task("parkour_pick_place_2/default/place_box_on_table");
     let model = robots::g1::model();
@@ -626,6 +628,7 @@ fn whole_plan_from_balanced(id: &str, file: &str, modes: usize, rests: &[(&str, 
 /// A whole reference plan: two steps, the grasp, the lift, ten steps carrying the box across
 /// the room, the place on the far table and the release (29 modes, 117 knots).
 #[test]
+#[ignore = "slow: a 117-knot TO, 197 s release, run by bench/slow-tests"]
 fn the_long_carry_converges_and_its_physics_holds() {
     whole_plan(
         "long_distance_pick_place/default/box_on_far_table",
@@ -640,6 +643,7 @@ fn the_long_carry_converges_and_its_physics_holds() {
 /// steps on, then out onto the exit (41 modes, 165 knots, 28,148 variables): 29 iterations
 /// from the balanced start, 351 s release.
 #[test]
+#[ignore = "slow: a 165-knot TO, 351 s release, run by bench/slow-tests"]
 fn the_way_through_the_clutter_converges_and_its_physics_holds() {
     whole_plan_from_balanced(
         "move_through_clutter/default/reach_exit",
@@ -652,6 +656,8 @@ fn the_way_through_the_clutter_converges_and_its_physics_holds() {
 /// A whole reference plan: the grasp, two steps carrying the box, the step-up onto table_low
 /// with the box held, one step on it, the place on the platform (15 modes). Its
 /// double-support mode of the step-up needs more than 3 s to keep the contacts in place.
+/// The cheapest whole reference plan (160-165 s in the test build), so the one TO solve of
+/// the default test set; the other solves are ignored as slow and run by bench/slow-tests.
 #[test]
 fn the_step_up_carrying_the_box_converges_and_its_physics_holds() {
     whole_plan(
@@ -669,6 +675,7 @@ fn the_step_up_carrying_the_box_converges_and_its_physics_holds() {
 /// 0.11–0.15 m off its start stance; stepping both feet to the table, it converges from the
 /// balanced start.
 #[test]
+#[ignore = "slow: a 69-knot TO, 443-482 s in the test build, run by bench/slow-tests"]
 fn the_step_up_onto_table_short_carrying_the_box_converges_and_its_physics_holds() {
     whole_plan_from_balanced(
         "parkour_pick_place_2/default/place_box_on_table",
@@ -687,6 +694,7 @@ fn the_step_up_onto_table_short_carrying_the_box_converges_and_its_physics_holds
 /// default start falls back to the check's knots. The test starts from those knots, as the
 /// under-table plan's does: `to::run_attempts`'s tests cover the fallback.
 #[test]
+#[ignore = "slow: a 61-knot TO, 464 s in the test build, run by bench/slow-tests"]
 fn the_climb_onto_the_table_carrying_the_box_converges_and_its_physics_holds() {
     whole_plan_from_check(
         "climb_table_box/default/on_table_with_box",
@@ -703,6 +711,7 @@ fn the_climb_onto_the_table_carrying_the_box_converges_and_its_physics_holds() {
 /// box's top; from the check's knots that TO ended infeasible after 71 iterations (875 s
 /// release), the left palm 3.6 cm off the box top in mode 21.
 #[test]
+#[ignore = "slow: a 109-knot TO, 343 s release, run by bench/slow-tests"]
 fn the_banana_grasped_from_atop_the_box_converges_and_its_physics_holds() {
     whole_plan_from_balanced(
         "banana/default/grasp_banana",
@@ -719,6 +728,7 @@ fn the_banana_grasped_from_atop_the_box_converges_and_its_physics_holds() {
 /// The test starts from those knots: the failing first solve was the longest part of CI's
 /// longest test.
 #[test]
+#[ignore = "slow: a 77-knot TO, 324 s release, run by bench/slow-tests"]
 fn the_box_from_under_the_table_converges_and_its_physics_holds() {
     whole_plan_from_check(
         "under_table_pick_place/default/box_from_under_table",
@@ -734,6 +744,7 @@ fn the_box_from_under_the_table_converges_and_its_physics_holds() {
 /// default start, the check with the CoM 2 cm inside the support, converges: 34 iterations,
 /// 939 s in the test build.
 #[test]
+#[ignore = "slow: a 133-knot TO, 939 s in the test build, run by bench/slow-tests"]
 fn the_tower_of_three_boxes_converges_from_a_balanced_start_and_its_physics_holds() {
     whole_plan_from_balanced(
         "box_stacking/default/stack_three",
