@@ -68,6 +68,16 @@ pub struct EpisodeMeta {
     pub to_s: f64,
     /// The sweep unit (task, variation, seed) it belongs to, by index in the sweep.
     pub unit: u64,
+    /// SHA-256 of the quantised root and joint trajectory ([`crate::distinct`]), set when the
+    /// dataset is assembled: no two episodes of a task share one.
+    #[serde(default)]
+    pub trajectory_hash: String,
+    /// Every node that produced this trajectory, `search_id:node_id`, in the order found:
+    /// within a search the nodes whose plans have its contact-mode sequence, across searches
+    /// the episodes merged into it by their hash. Empty in a unit written before provenance
+    /// was kept, which then counts its own node only.
+    #[serde(default)]
+    pub sources: Vec<String>,
 }
 
 /// Where an episode's frames are and what LeRobot indexes it by.
@@ -135,7 +145,10 @@ pub fn schema() -> SchemaRef {
         f("dataset_version", s.clone()),
         f("found_s", x.clone()),
         f("to_s", x.clone()),
-        f("unit", i),
+        f("unit", i.clone()),
+        f("trajectory_hash", s.clone()),
+        f("source_count", i),
+        list("source_nodes", s),
     ]))
 }
 
@@ -209,6 +222,9 @@ pub fn batch(eps: &[(EpisodeMeta, Placement)]) -> Result<RecordBatch, String> {
         flts(&|m| m.found_s),
         flts(&|m| m.to_s),
         ints(&|m, _| m.unit as i64),
+        strs(&|m| &m.trajectory_hash),
+        ints(&|m, _| m.sources.len() as i64),
+        str_lists(&|m| m.sources.iter().map(String::as_str).collect()),
     ];
     RecordBatch::try_new(schema(), cols).map_err(|e| e.to_string())
 }
@@ -256,13 +272,14 @@ pub fn rows(b: &RecordBatch) -> Result<Vec<(EpisodeMeta, Placement)>, String> {
                 .ok_or("column durations does not hold float64")?
                 .values()
                 .to_vec();
-            let objects = list_at(b, "objects", i)?;
-            let objects = objects
-                .as_string_opt::<i32>()
-                .ok_or("column objects does not hold strings")?
-                .iter()
-                .map(|s| s.unwrap_or_default().to_string())
-                .collect();
+            let strings = |name: &str| -> Result<Vec<String>, String> {
+                let l = list_at(b, name, i)?;
+                Ok(l.as_string_opt::<i32>()
+                    .ok_or_else(|| format!("column {name} does not hold strings"))?
+                    .iter()
+                    .map(|s| s.unwrap_or_default().to_string())
+                    .collect())
+            };
             let tasks = list_at(b, "tasks", i)?;
             let task = tasks
                 .as_string_opt::<i32>()
@@ -286,7 +303,7 @@ pub fn rows(b: &RecordBatch) -> Result<Vec<(EpisodeMeta, Placement)>, String> {
                 to_iterations: int_at(b, "to_iterations", i)? as u64,
                 max_violation: f64_at(b, "max_violation", i)?,
                 durations,
-                objects,
+                objects: strings("objects")?,
                 search_id: str_at(b, "search_id", i)?,
                 node_id: int_at(b, "node_id", i)? as u64,
                 generation: int_at(b, "generation", i)? as u64,
@@ -297,6 +314,8 @@ pub fn rows(b: &RecordBatch) -> Result<Vec<(EpisodeMeta, Placement)>, String> {
                 found_s: f64_at(b, "found_s", i)?,
                 to_s: f64_at(b, "to_s", i)?,
                 unit: int_at(b, "unit", i)? as u64,
+                trajectory_hash: str_at(b, "trajectory_hash", i)?,
+                sources: strings("source_nodes")?,
             };
             let place = Placement {
                 episode_index: int_at(b, "episode_index", i)?,
@@ -309,4 +328,57 @@ pub fn rows(b: &RecordBatch) -> Result<Vec<(EpisodeMeta, Placement)>, String> {
             Ok((meta, place))
         })
         .collect()
+}
+
+/// `b` with LeRobot's per-episode statistics columns appended, `stats/<feature>/<stat>`
+/// (lists of float64, `count` a list of one int64), for the features named in `features`,
+/// in that order; `per_episode[e][f]` is episode `e`'s statistics of `features[f]` (`None`
+/// for an episode without values, written as empty lists).
+pub fn with_stats(
+    b: &RecordBatch,
+    features: &[&str],
+    per_episode: &[Vec<Option<crate::stats::FeatureStats>>],
+) -> Result<RecordBatch, String> {
+    use arrow_array::builder::Int64Builder;
+    let mut fields: Vec<Field> = b.schema().fields().iter().map(|f| (**f).clone()).collect();
+    let mut cols = b.columns().to_vec();
+    let names = ["min", "max", "mean", "std", "count"]
+        .into_iter()
+        .chain(crate::stats::QUANTILES.iter().map(|(q, _)| *q));
+    for (fi, feature) in features.iter().enumerate() {
+        for (si, stat) in names.clone().enumerate() {
+            let name = format!("stats/{feature}/{stat}");
+            let values = |e: usize| {
+                per_episode
+                    .get(e)
+                    .and_then(|v| v.get(fi))
+                    .and_then(Option::as_ref)
+                    .map(|s| s.named().swap_remove(si).1)
+            };
+            if stat == "count" {
+                let mut lb = ListBuilder::new(Int64Builder::new());
+                for e in 0..b.num_rows() {
+                    if let Some(s) = per_episode
+                        .get(e)
+                        .and_then(|v| v.get(fi))
+                        .and_then(Option::as_ref)
+                    {
+                        lb.values().append_value(s.count as i64);
+                    }
+                    lb.append(true);
+                }
+                fields.push(list(&name, DataType::Int64));
+                cols.push(Arc::new(lb.finish()));
+            } else {
+                let mut lb = ListBuilder::new(Float64Builder::new());
+                for e in 0..b.num_rows() {
+                    lb.values().append_slice(&values(e).unwrap_or_default());
+                    lb.append(true);
+                }
+                fields.push(list(&name, DataType::Float64));
+                cols.push(Arc::new(lb.finish()));
+            }
+        }
+    }
+    RecordBatch::try_new(Arc::new(Schema::new(fields)), cols).map_err(|e| e.to_string())
 }

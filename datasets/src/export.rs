@@ -1,5 +1,5 @@
 //! Exports of a finalized dataset, one file per episode: BeyondMimic npz (Isaac Lab joint and
-//! body order), mjlab npz (the dataset's Unitree SDK order, with the objects and the names),
+//! body order, body linear velocities at the centres of mass as Isaac Lab's `body_lin_vel_w`), mjlab npz (the dataset's Unitree SDK order, with the objects and the names),
 //! LAFAN1-style CSV (36 columns: root xyz, root quaternion xyzw, 29 joints; 30 fps).
 
 use std::path::{Path, PathBuf};
@@ -147,6 +147,82 @@ fn isaac_orders(robot: &RobotInfo) -> Result<(Vec<usize>, Vec<usize>), String> {
     Ok((joints, bodies))
 }
 
+/// SHA-256 (hex) of the built-in G1 model files, as `meta/robot.json` records it.
+pub fn builtin_model_sha256() -> String {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    h.update(robots::g1::URDF.as_bytes());
+    h.update(robots::g1::SIDE.as_bytes());
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Per dataset body (in `meta/robot.json` order), its centre of mass in the body frame: the
+/// built-in model's link inertials, fixed children merged in (as Isaac Lab's importer and
+/// Pinocchio merge them). Refused for a dataset of another robot model.
+fn body_coms(robot: &RobotInfo) -> Result<Vec<[f64; 3]>, String> {
+    if robot.model_sha256 != builtin_model_sha256() {
+        return Err(format!(
+            "meta/robot.json: model_sha256 {} is not this build's G1 model ({}): the \
+             BeyondMimic export needs the model's link inertials",
+            robot.model_sha256,
+            builtin_model_sha256()
+        ));
+    }
+    let model = robots::g1::model();
+    robot
+        .body_names
+        .iter()
+        .map(|name| {
+            let b = position(&model.body_name, name, "body")?;
+            let c = model.body_inertia[b].com;
+            Ok([c[0], c[1], c[2]])
+        })
+        .collect()
+}
+
+/// Isaac Lab's `body_lin_vel_w`: the world velocity of each body's centre of mass,
+/// `v_origin + ω × (R c)`, from the stored link-origin velocities, orientations (wxyz) and
+/// angular velocities of `n` frames of `coms.len()` bodies.
+fn com_velocities(lin: &[f64], quat: &[f64], ang: &[f64], coms: &[[f64; 3]]) -> Vec<f64> {
+    let nb = coms.len();
+    let mut out = Vec::with_capacity(lin.len());
+    for (i, v) in lin.chunks_exact(3).enumerate() {
+        let (q, w, c) = (
+            &quat[4 * i..4 * i + 4],
+            &ang[3 * i..3 * i + 3],
+            coms[i % nb],
+        );
+        let r = rotate([q[0], q[1], q[2], q[3]], c);
+        out.extend([
+            v[0] + w[1] * r[2] - w[2] * r[1],
+            v[1] + w[2] * r[0] - w[0] * r[2],
+            v[2] + w[0] * r[1] - w[1] * r[0],
+        ]);
+    }
+    out
+}
+
+/// `p` rotated by the unit quaternion `q` (wxyz).
+fn rotate(q: [f64; 4], p: [f64; 3]) -> [f64; 3] {
+    let [w, x, y, z] = q;
+    // p + 2 w (u × p) + 2 u × (u × p), u the vector part.
+    let cross = |a: [f64; 3], b: [f64; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
+    let u = [x, y, z];
+    let t = cross(u, p).map(|c| 2.0 * c);
+    let ut = cross(u, t);
+    [
+        p[0] + w * t[0] + ut[0],
+        p[1] + w * t[1] + ut[1],
+        p[2] + w * t[2] + ut[2],
+    ]
+}
+
 fn slerp(a: [f64; 4], b: [f64; 4], s: f64) -> [f64; 4] {
     let mut dot: f64 = (0..4).map(|i| a[i] * b[i]).sum();
     let b = if dot < 0.0 {
@@ -202,6 +278,10 @@ pub fn export(dir: &Path, format: Format, out: &Path) -> Result<Vec<PathBuf>, St
         return Ok(Vec::new()); // no episode, nothing to export
     };
     let (nj, nb) = (robot.joint_names.len(), robot.body_names.len());
+    let coms = match format {
+        Format::BeyondMimic => Some(body_coms(&robot)?),
+        _ => None,
+    };
     let (isaac_j, isaac_b) = match format {
         Format::BeyondMimic => isaac_orders(&robot)?,
         _ => ((0..nj).collect(), (0..nb).collect()),
@@ -236,6 +316,10 @@ pub fn export(dir: &Path, format: Format, out: &Path) -> Result<Vec<PathBuf>, St
                         Array::F64(vec![n, nj], permute(&f.joint_vel, nj, 1, &isaac_j)),
                     ),
                 ];
+                // BeyondMimic tracks Isaac Lab's body_lin_vel_w, the centre of mass's.
+                let com_vel = coms
+                    .as_ref()
+                    .map(|c| com_velocities(&f.body[2], &f.body[1], &f.body[3], c));
                 for (key, (v, k)) in [
                     "body_pos_w",
                     "body_quat_w",
@@ -246,7 +330,7 @@ pub fn export(dir: &Path, format: Format, out: &Path) -> Result<Vec<PathBuf>, St
                 .zip([
                     (&f.body[0], 3),
                     (&f.body[1], 4),
-                    (&f.body[2], 3),
+                    (com_vel.as_ref().unwrap_or(&f.body[2]), 3),
                     (&f.body[3], 3),
                 ]) {
                     arrays.push((key, Array::F64(vec![n, nb, k], permute(v, nb, k, &isaac_b))));
@@ -297,6 +381,24 @@ mod tests {
                 5.0, 6.0, 1.0, 2.0, 3.0, 4.0, 11.0, 12.0, 7.0, 8.0, 9.0, 10.0
             ]
         );
+    }
+
+    #[test]
+    fn a_spinning_body_moves_its_centre_of_mass_and_not_its_origin() {
+        // Body turned 90° about z, spinning at 2 rad/s about z, origin at rest, COM at 0.1 m
+        // along its x axis: the COM sits at +y in the world and moves at 0.2 m/s along -x.
+        let h = std::f64::consts::FRAC_PI_4;
+        let q = [h.cos(), 0.0, 0.0, h.sin()];
+        let r = rotate(q, [0.1, 0.0, 0.0]);
+        assert!((r[0]).abs() < 1e-15 && (r[1] - 0.1).abs() < 1e-15 && r[2] == 0.0);
+        let v = com_velocities(&[0.0; 3], &q, &[0.0, 0.0, 2.0], &[[0.1, 0.0, 0.0]]);
+        assert!(
+            (v[0] + 0.2).abs() < 1e-15 && v[1].abs() < 1e-15 && v[2] == 0.0,
+            "{v:?}"
+        );
+        // A body whose COM is its origin keeps the origin's velocity.
+        let v = com_velocities(&[1.0, 2.0, 3.0], &q, &[0.0, 0.0, 2.0], &[[0.0; 3]]);
+        assert_eq!(v, vec![1.0, 2.0, 3.0]);
     }
 
     #[test]

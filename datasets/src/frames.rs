@@ -5,7 +5,9 @@
 
 use std::sync::Arc;
 
-use arrow_array::builder::{BooleanBuilder, FixedSizeListBuilder, Float64Builder, ListBuilder};
+use arrow_array::builder::{
+    BooleanBuilder, FixedSizeListBuilder, Float32Builder, Float64Builder, ListBuilder,
+};
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, Float64Type, Int64Type};
 use arrow_array::{Array, ArrayRef, Float32Array, Int64Array, RecordBatch};
@@ -13,6 +15,17 @@ use arrow_schema::{DataType, Field, Schema, SchemaRef};
 use serde_json::{Value, json};
 
 use solver::to::Trajectory;
+
+/// LeRobot's state key: the root position (3), the root quaternion (wxyz, 4) and the joint
+/// positions, float32, as LeRobot policies read them.
+pub const OBSERVATION_STATE: &str = "observation.state";
+
+/// LeRobot's action key: the next frame's joint positions (the last frame repeats its own),
+/// float32; a policy trained on it outputs joint position targets at the dataset's rate.
+pub const ACTION: &str = "action";
+
+/// The root part of [`OBSERVATION_STATE`]: position and quaternion.
+pub const STATE_ROOT: usize = 7;
 
 /// The contact channels of the `contact` and `contact_force_w` columns, in order.
 pub const CONTACTS: [&str; 4] = ["left_foot", "right_foot", "left_palm", "right_palm"];
@@ -36,6 +49,8 @@ pub enum Kind {
     F32,
     /// An int64 scalar.
     I64,
+    /// A float32 vector of this length (LeRobot's `observation.state` and `action`).
+    F32s(usize),
     /// Float64 values of this shape (`[n]` a vector, `[rows, n]` nested lists).
     F64(Vec<usize>),
     /// `n` booleans.
@@ -50,6 +65,7 @@ impl Kind {
         match self {
             Kind::F32 => DataType::Float32,
             Kind::I64 => DataType::Int64,
+            Kind::F32s(n) => fsl(DataType::Float32, *n),
             Kind::F64(shape) => shape
                 .iter()
                 .rev()
@@ -63,24 +79,29 @@ impl Kind {
     pub fn shape(&self) -> Value {
         match self {
             Kind::F32 | Kind::I64 => json!([1]),
+            Kind::F32s(n) => json!([n]),
             Kind::F64(shape) => json!(shape),
             Kind::Bool(n) => json!([n]),
             Kind::PerObject(n) => json!([null, n]),
         }
     }
 
-    /// The shape of the element-wise statistics of `meta/stats.json`, for the numeric columns.
-    pub fn stat_shape(&self) -> Option<Vec<usize>> {
+    /// The channels of the column's statistics (`meta/stats.json`, the episodes' `stats/…`):
+    /// LeRobot reduces every axis but the last, so a `[30, 3]` feature has 3 (x, y, z over
+    /// all bodies and frames) and a scalar 1. `None` for the per-object columns, whose
+    /// object count varies between episodes.
+    pub fn stat_channels(&self) -> Option<usize> {
         match self {
-            Kind::F32 | Kind::I64 => Some(vec![1]),
-            Kind::F64(shape) => Some(shape.clone()),
-            Kind::Bool(_) | Kind::PerObject(_) => None,
+            Kind::F32 | Kind::I64 => Some(1),
+            Kind::F32s(n) | Kind::Bool(n) => Some(*n),
+            Kind::F64(shape) => shape.last().copied(),
+            Kind::PerObject(_) => None,
         }
     }
 
     fn dtype(&self) -> &'static str {
         match self {
-            Kind::F32 => "float32",
+            Kind::F32 | Kind::F32s(_) => "float32",
             Kind::I64 => "int64",
             Kind::Bool(_) => "bool",
             Kind::F64(_) | Kind::PerObject(_) => "float64",
@@ -98,6 +119,8 @@ pub fn columns(joints: usize, bodies: usize) -> Vec<(&'static str, Kind)> {
         ("episode_index", I64),
         ("index", I64),
         ("task_index", I64),
+        (OBSERVATION_STATE, F32s(STATE_ROOT + joints)),
+        (ACTION, F32s(joints)),
         ("root_pos_w", F64(vec![3])),
         ("root_quat_w", F64(vec![4])),
         ("joint_pos", F64(vec![joints])),
@@ -136,7 +159,16 @@ pub fn features(joint_names: &[String], body_names: &[String]) -> Value {
     let names = |name: &str| match name {
         "root_pos_w" | "root_lin_vel_w" | "root_ang_vel_w" => xyz.clone(),
         "root_quat_w" => wxyz.clone(),
-        "joint_pos" | "joint_vel" => json!(joint_names),
+        "joint_pos" | "joint_vel" | ACTION => json!(joint_names),
+        OBSERVATION_STATE => json!(
+            [
+                "root_x", "root_y", "root_z", "root_qw", "root_qx", "root_qy", "root_qz"
+            ]
+            .into_iter()
+            .map(String::from)
+            .chain(joint_names.iter().cloned())
+            .collect::<Vec<_>>()
+        ),
         "body_pos_w" | "body_lin_vel_w" | "body_ang_vel_w" => per_body(&xyz),
         "body_quat_w" => per_body(&wxyz),
         "contact" => json!(CONTACTS),
@@ -226,6 +258,19 @@ pub fn batch(
         }
         Arc::new(b.finish())
     };
+    let floats32 = |len: usize, g: &dyn Fn(usize, &mut Vec<f64>)| -> ArrayRef {
+        let mut b = FixedSizeListBuilder::new(Float32Builder::new(), len as i32)
+            .with_field(Arc::new(Field::new("item", DataType::Float32, false)));
+        let mut row = Vec::with_capacity(len);
+        for i in 0..n {
+            row.clear();
+            g(i, &mut row);
+            // Narrowed to float32 on purpose: LeRobot's state and action dtype.
+            b.values().extend(row.iter().map(|&x| Some(x as f32)));
+            b.append(true);
+        }
+        Arc::new(b.finish())
+    };
     let contact: ArrayRef = {
         let mut b = FixedSizeListBuilder::new(BooleanBuilder::new(), 4)
             .with_field(Arc::new(Field::new("item", DataType::Boolean, false)));
@@ -244,6 +289,19 @@ pub fn batch(
         ints(&|_| episode_index),
         ints(&|i| first_index + i as i64),
         ints(&|_| task_index),
+        floats32(STATE_ROOT + nj, &|i, out| {
+            let f = &tr.frames[i];
+            out.extend(
+                f.root_pos
+                    .iter()
+                    .chain(&f.root_quat_wxyz)
+                    .chain(&f.joint_pos),
+            );
+        }),
+        floats32(nj, &|i, out| {
+            // The next frame's joint positions; the last frame holds its own.
+            out.extend(&tr.frames[(i + 1).min(n - 1)].joint_pos);
+        }),
         vecs(3, &|f, b| b.append_slice(&f.root_pos)),
         vecs(4, &|f, b| b.append_slice(&f.root_quat_wxyz)),
         vecs(nj, &|f, b| b.append_slice(&f.joint_pos)),
@@ -265,7 +323,8 @@ pub fn batch(
     RecordBatch::try_new(schema(nj, nb), cols).map_err(|e| e.to_string())
 }
 
-/// A column of `b` flattened to its float64 leaves, row-major (`rows × width`), with the width.
+/// A column of `b` flattened to its leaves as float64 (booleans as 0 and 1), row-major
+/// (`rows × width`), with the width.
 pub fn f64_column(b: &RecordBatch, name: &str) -> Result<(Vec<f64>, usize), String> {
     let col = b
         .column_by_name(name)
@@ -292,6 +351,15 @@ pub fn f64_column(b: &RecordBatch, name: &str) -> Result<(Vec<f64>, usize), Stri
             DataType::Int64 => {
                 let v = a.as_primitive::<Int64Type>();
                 return Ok((v.values().iter().map(|&x| x as f64).collect(), width));
+            }
+            DataType::Boolean => {
+                let v = a.as_boolean();
+                return Ok((
+                    v.iter()
+                        .map(|x| f64::from(u8::from(x == Some(true))))
+                        .collect(),
+                    width,
+                ));
             }
             t => {
                 return Err(format!(

@@ -10,7 +10,7 @@
 //! directory (each finalizing under a lock when it ends) and a resumed sweep give the same
 //! files as one uninterrupted run.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -24,11 +24,18 @@ use serde_json::{Value, json};
 use solver::to::Trajectory;
 
 use crate::episodes::{self, EpisodeMeta, Placement};
-use crate::frames;
 use crate::io::{Lock, ParquetOut, read_parquet, write_atomic, write_parquet};
+use crate::stats::{Aggregate, FeatureStats};
+use crate::{distinct, frames};
 
 /// Version of the dataset layout and writer, recorded per episode and in the manifest.
 pub const DATASET_VERSION: &str = concat!("motiondisco-dataset/", env!("CARGO_PKG_VERSION"));
+
+/// LeRobot's default data file size, MB (`DEFAULT_DATA_FILE_SIZE_IN_MB`).
+pub const DATA_FILE_SIZE_IN_MB: u64 = 100;
+
+/// LeRobot's default video file size, MB (`DEFAULT_VIDEO_FILE_SIZE_IN_MB`).
+pub const VIDEO_FILE_SIZE_IN_MB: u64 = 200;
 
 /// LeRobot's files per chunk directory.
 pub const CHUNK_SIZE: usize = 1000;
@@ -160,67 +167,6 @@ pub fn read_units(dir: &Path) -> Result<Vec<UnitRecord>, String> {
     Ok(out)
 }
 
-/// Running element-wise statistics of one feature.
-#[derive(Clone, Debug, Default)]
-struct Stat {
-    count: u64,
-    sum: Vec<f64>,
-    sumsq: Vec<f64>,
-    min: Vec<f64>,
-    max: Vec<f64>,
-    shape: Vec<usize>,
-}
-
-impl Stat {
-    fn add(&mut self, values: &[f64], width: usize) {
-        if self.sum.is_empty() {
-            self.sum = vec![0.0; width];
-            self.sumsq = vec![0.0; width];
-            self.min = vec![f64::INFINITY; width];
-            self.max = vec![f64::NEG_INFINITY; width];
-        }
-        for row in values.chunks_exact(width) {
-            for (j, &x) in row.iter().enumerate() {
-                self.sum[j] += x;
-                self.sumsq[j] += x * x;
-                self.min[j] = self.min[j].min(x);
-                self.max[j] = self.max[j].max(x);
-            }
-            self.count += 1;
-        }
-    }
-
-    fn json(&self) -> Value {
-        let n = self.count.max(1) as f64;
-        let mean: Vec<f64> = self.sum.iter().map(|s| s / n).collect();
-        let std: Vec<f64> = self
-            .sumsq
-            .iter()
-            .zip(&mean)
-            .map(|(q, m)| (q / n - m * m).max(0.0).sqrt())
-            .collect();
-        let shape = |v: &[f64]| reshape(v, &self.shape);
-        json!({
-            "min": shape(&self.min),
-            "max": shape(&self.max),
-            "mean": shape(&mean),
-            "std": shape(&std),
-            "count": [self.count],
-        })
-    }
-}
-
-/// `v` as nested JSON arrays of `shape` (`[]` or `[1]` for scalars give a one-element list).
-fn reshape(v: &[f64], shape: &[usize]) -> Value {
-    match shape {
-        [] | [_] => json!(v),
-        [_, inner @ ..] => {
-            let step: usize = inner.iter().product();
-            Value::Array(v.chunks(step.max(1)).map(|c| reshape(c, inner)).collect())
-        }
-    }
-}
-
 /// What [`finalize`] wrote.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Totals {
@@ -232,6 +178,9 @@ pub struct Totals {
     pub frames: usize,
     /// Tasks (distinct task strings).
     pub tasks: usize,
+    /// Episodes of the units not stored because an earlier one of the same task has the same
+    /// trajectory hash (their nodes are in its `source_nodes`).
+    pub duplicates: usize,
 }
 
 /// The sweep-level facts the manifest records besides the finished units.
@@ -299,26 +248,16 @@ pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
         .map_or((0, 0), |r| (r.joint_names.len(), r.body_names.len()));
     let mut tasks: Vec<String> = Vec::new();
     let mut placed: Vec<(EpisodeMeta, Placement)> = Vec::new();
-    // Element-wise statistics of every numeric column.
-    let mut stats: Vec<(&str, Stat)> = frames::columns(nj, nb)
+    // LeRobot's statistics of every column that has them, per episode and aggregated.
+    let stat_columns: Vec<(&str, usize)> = frames::columns(nj, nb)
         .into_iter()
-        .filter_map(|(n, kind)| {
-            let shape = kind.stat_shape()?;
-            Some((
-                n,
-                Stat {
-                    shape,
-                    ..Stat::default()
-                },
-            ))
-        })
+        .filter_map(|(n, kind)| Some((n, kind.stat_channels()?)))
         .collect();
-    // Contact flags are stored as booleans and summarised as 0/1 floats, one per channel.
-    let contact_width = frames::CONTACTS.len();
-    let mut contact_stat = Stat {
-        shape: vec![contact_width],
-        ..Stat::default()
-    };
+    let mut episode_stats: Vec<Vec<Option<FeatureStats>>> = Vec::new();
+    let mut aggregates: Vec<Aggregate> = vec![Aggregate::default(); stat_columns.len()];
+    // (task id, trajectory hash) -> index into `placed`: a repeat is merged, not stored.
+    let mut by_hash: HashMap<(String, String), usize> = HashMap::new();
+    let mut duplicates = 0usize;
     let mut written: Vec<PathBuf> = Vec::new();
     let mut file = 0usize;
     let mut out: Option<ParquetOut> = None;
@@ -326,10 +265,28 @@ pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
     for u in &units {
         let batches = read_parquet(&unit_dir(dir, u.unit).join("frames.parquet"))?;
         let mut parts = by_episode(&batches, &|| format!("unit {}", u.unit))?;
-        // The global index of each of the unit's episodes, in order.
-        let first_episode = placed.len() as i64;
-        let mut from = Vec::with_capacity(u.episodes.len());
         for (k, m) in u.episodes.iter().enumerate() {
+            let length = u.lengths.get(k).copied().unwrap_or(0) as i64;
+            let episode = parts.remove(&(k as i64)).unwrap_or_default();
+            let seen: i64 = episode.iter().map(|b| b.num_rows() as i64).sum();
+            if seen != length {
+                return Err(format!(
+                    "unit {} ({}): episode {k} has {seen} frames, its marker says {length}",
+                    u.unit, u.task_id
+                ));
+            }
+            let mut m = m.clone();
+            m.trajectory_hash = distinct::trajectory_hash(&episode)?;
+            if m.sources.is_empty() {
+                m.sources = vec![format!("{}:{}", m.search_id, m.node_id)];
+            }
+            let key = (m.task_id.clone(), m.trajectory_hash.clone());
+            if let Some(&i) = by_hash.get(&key) {
+                placed[i].0.sources.extend(m.sources);
+                duplicates += 1;
+                continue;
+            }
+            by_hash.insert(key, placed.len());
             let task_index = match tasks.iter().position(|t| *t == m.task) {
                 Some(i) => i,
                 None => {
@@ -348,52 +305,40 @@ pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
                 out = Some(ParquetOut::create(&path, frames::schema(nj, nb))?);
                 written.push(path);
             }
-            let length = u.lengths.get(k).copied().unwrap_or(0) as i64;
-            from.push(total_frames);
-            placed.push((
-                m.clone(),
-                Placement {
-                    episode_index: first_episode + k as i64,
-                    task_index,
-                    length,
-                    chunk_index,
-                    file_index,
-                    from_index: total_frames,
-                },
-            ));
+            let ep = Placement {
+                episode_index: placed.len() as i64,
+                task_index,
+                length,
+                chunk_index,
+                file_index,
+                from_index: total_frames,
+            };
+            placed.push((m, ep));
             total_frames += length;
-            // The episode's rows, from whichever batches hold them.
-            let mut seen = 0i64;
-            for part in parts.remove(&(k as i64)).unwrap_or_default() {
+            let mut values: Vec<Vec<f64>> = vec![Vec::new(); stat_columns.len()];
+            for part in episode {
                 let fi = part
                     .column_by_name("frame_index")
                     .and_then(|c| c.as_primitive_opt::<Int64Type>())
                     .ok_or_else(|| format!("unit {}: frames without frame_index", u.unit))?
                     .clone();
-                let ep = placed[placed.len() - 1].1;
                 let part = reindex(&part, ep.episode_index, ep.task_index, ep.from_index, &fi)?;
-                for (name, st) in stats.iter_mut() {
-                    let (v, w) = frames::f64_column(&part, name)?;
-                    st.add(&v, w);
+                for ((name, _), v) in stat_columns.iter().zip(values.iter_mut()) {
+                    v.extend(frames::f64_column(&part, name)?.0);
                 }
-                let c = frames::contact_column(&part)?;
-                let flat: Vec<f64> = c
-                    .iter()
-                    .flatten()
-                    .map(|&x| f64::from(u8::from(x)))
-                    .collect();
-                contact_stat.add(&flat, contact_width);
-                seen += part.num_rows() as i64;
                 if let Some(o) = out.as_mut() {
                     o.write(&part)?;
                 }
             }
-            if seen != length {
-                return Err(format!(
-                    "unit {} ({}): episode {k} has {seen} frames, its marker says {length}",
-                    u.unit, u.task_id
-                ));
+            let mut row = Vec::with_capacity(stat_columns.len());
+            for (((_, channels), v), agg) in stat_columns.iter().zip(&values).zip(&mut aggregates) {
+                let st = FeatureStats::of(v, *channels, length as u64);
+                if let Some(st) = &st {
+                    agg.add(st)?;
+                }
+                row.push(st);
             }
+            episode_stats.push(row);
         }
     }
     if let Some(o) = out.take() {
@@ -401,15 +346,14 @@ pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
     }
     remove_stale_data(dir, &written)?;
     let meta = dir.join("meta");
+    let names: Vec<&str> = stat_columns.iter().map(|(n, _)| *n).collect();
+    let eb = episodes::with_stats(&episodes::batch(&placed)?, &names, &episode_stats)?;
     write_parquet(
         &meta.join("episodes/chunk-000/file-000.parquet"),
-        episodes::schema(),
-        &[episodes::batch(&placed)?],
+        eb.schema(),
+        &[eb],
     )?;
-    let tasks_schema = Arc::new(Schema::new(vec![
-        Field::new("task_index", DataType::Int64, false),
-        Field::new("task", DataType::Utf8, false),
-    ]));
+    let tasks_schema = tasks_schema();
     let tb = RecordBatch::try_new(
         tasks_schema.clone(),
         vec![
@@ -423,6 +367,12 @@ pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
     let features = robot.as_ref().map_or(json!({}), |r| {
         frames::features(&r.joint_names, &r.body_names)
     });
+    // LeRobot reads fps as an integer; a fractional rate is kept as written.
+    let fps_json = if fps.fract() == 0.0 && fps.abs() < 1e9 {
+        json!(fps as i64)
+    } else {
+        json!(fps)
+    };
     let info = json!({
         "codebase_version": "v3.0",
         "robot_type": "unitree_g1",
@@ -430,22 +380,20 @@ pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
         "total_frames": total_frames,
         "total_tasks": tasks.len(),
         "chunks_size": CHUNK_SIZE,
-        "data_files_size_in_mb": 100,
-        "video_files_size_in_mb": 0,
-        "fps": fps,
+        "data_files_size_in_mb": DATA_FILE_SIZE_IN_MB,
+        // No videos are written; these are LeRobot's defaults, which it requires positive.
+        "video_files_size_in_mb": VIDEO_FILE_SIZE_IN_MB,
+        "fps": fps_json,
         "splits": {"train": format!("0:{}", placed.len())},
         "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
-        "video_path": null,
+        "video_path": "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4",
         "features": features,
     });
     let mut stats_json = serde_json::Map::new();
-    for (name, st) in &stats {
-        if st.count > 0 {
+    for ((name, _), agg) in stat_columns.iter().zip(&aggregates) {
+        if let Some(st) = agg.stats() {
             stats_json.insert((*name).to_string(), st.json());
         }
-    }
-    if contact_stat.count > 0 {
-        stats_json.insert("contact".into(), contact_stat.json());
     }
     let manifest = json!({
         "dataset_version": DATASET_VERSION,
@@ -453,6 +401,7 @@ pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
         "config": sweep.config,
         "units_total": sweep.units_total,
         "units_finished": units.len(),
+        "duplicate_episodes_merged": duplicates,
         "units": units.iter().map(|u| json!({
             "unit": u.unit, "task": u.task_id, "seed": u.seed, "search_id": u.search_id,
             "episodes": u.episodes.len(), "nodes": u.nodes, "valid_nodes": u.valid_nodes,
@@ -475,7 +424,34 @@ pub fn finalize(dir: &Path, sweep: &SweepInfo) -> Result<Totals, String> {
         episodes: placed.len(),
         frames: total_frames as usize,
         tasks: tasks.len(),
+        duplicates,
     })
+}
+
+/// `meta/tasks.parquet`'s schema: LeRobot reads the file with pandas and looks tasks up by
+/// the text in the frame's index (`tasks.loc[text]`, `tasks.iloc[i].name`), so the `pandas`
+/// metadata makes the `task` column that index, as pandas writes a frame indexed by task.
+fn tasks_schema() -> Arc<Schema> {
+    let pandas = json!({
+        "index_columns": ["task"],
+        "column_indexes": [{"name": null, "field_name": null, "pandas_type": "unicode",
+                            "numpy_type": "object", "metadata": {"encoding": "UTF-8"}}],
+        "columns": [
+            {"name": "task_index", "field_name": "task_index", "pandas_type": "int64",
+             "numpy_type": "int64", "metadata": null},
+            {"name": "task", "field_name": "task", "pandas_type": "unicode",
+             "numpy_type": "object", "metadata": null},
+        ],
+        "creator": {"library": "motiondisco", "version": env!("CARGO_PKG_VERSION")},
+        "pandas_version": "2.2.0",
+    });
+    Arc::new(Schema::new_with_metadata(
+        vec![
+            Field::new("task_index", DataType::Int64, false),
+            Field::new("task", DataType::Utf8, false),
+        ],
+        std::collections::HashMap::from([("pandas".to_string(), pandas.to_string())]),
+    ))
 }
 
 fn reindex(
@@ -627,4 +603,200 @@ fn checked(
         ));
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use solver::to::{Frame, Trajectory};
+
+    /// A two-joint, two-body trajectory of `n` frames whose first joint moves as `wave(t)`.
+    fn trajectory(n: usize, wave: impl Fn(f64) -> f64) -> Trajectory {
+        let frames = (0..n)
+            .map(|i| {
+                let t = i as f64 / 50.0;
+                Frame {
+                    t,
+                    root_pos: [0.1 * t, 0.0, 0.8],
+                    root_quat_wxyz: [1.0, 0.0, 0.0, 0.0],
+                    joint_pos: vec![wave(t), -0.5],
+                    joint_vel: vec![0.0, 0.0],
+                    root_lin_vel: [0.1, 0.0, 0.0],
+                    root_ang_vel: [0.0; 3],
+                    body_pos: vec![[0.1 * t, 0.0, 0.8], [0.1 * t, 0.1, 0.0]],
+                    body_quat_wxyz: vec![[1.0, 0.0, 0.0, 0.0]; 2],
+                    body_lin_vel: vec![[0.1, 0.0, 0.0]; 2],
+                    body_ang_vel: vec![[0.0; 3]; 2],
+                    contact: [i % 2 == 0, true, false, false],
+                    contact_force: [[0.0; 3]; 4],
+                    object_pos: Vec::new(),
+                    object_quat_wxyz: Vec::new(),
+                    mode: 0,
+                }
+            })
+            .collect();
+        Trajectory {
+            fps: 50.0,
+            joint_names: vec!["a".into(), "b".into()],
+            body_names: vec!["pelvis".into(), "foot".into()],
+            object_names: Vec::new(),
+            durations: vec![(n - 1) as f64 / 50.0],
+            frames,
+        }
+    }
+
+    fn robot() -> RobotInfo {
+        RobotInfo {
+            model_id: "test".into(),
+            model_sha256: "0".repeat(64),
+            joint_names: vec!["a".into(), "b".into()],
+            body_names: vec!["pelvis".into(), "foot".into()],
+            joint_child_body: vec!["foot".into(), "foot".into()],
+            joint_lower: vec![-3.0; 2],
+            joint_upper: vec![3.0; 2],
+            joint_velocity_limit: vec![10.0; 2],
+            quaternion_order: "wxyz".into(),
+            gravity: [0.0, 0.0, -9.81],
+            fps: 50.0,
+        }
+    }
+
+    fn meta(unit: u64, node: u64) -> EpisodeMeta {
+        EpisodeMeta {
+            task_id: "s/default/g".into(),
+            scene: "s".into(),
+            variation: "default".into(),
+            goal: "g".into(),
+            task: "reach the goal".into(),
+            seed: unit,
+            program: "p".into(),
+            contact_plan: "{}".into(),
+            modes: 1,
+            score: 1.0,
+            cost: 1.0,
+            residual: 0.5,
+            jerk: 0.5,
+            to_iterations: 1,
+            max_violation: 0.0,
+            durations: vec![0.38],
+            objects: Vec::new(),
+            search_id: format!("search{unit}"),
+            node_id: node,
+            generation: 1,
+            backend: "builtin".into(),
+            model: String::new(),
+            solver_version: "0".into(),
+            dataset_version: DATASET_VERSION.into(),
+            found_s: 0.0,
+            to_s: 0.0,
+            unit,
+            trajectory_hash: String::new(),
+            sources: Vec::new(),
+        }
+    }
+
+    fn unit(dir: &Path, u: u64, episodes: &[(u64, &Trajectory)]) {
+        let record = UnitRecord {
+            unit: u,
+            task_id: "s/default/g".into(),
+            seed: u,
+            search_id: format!("search{u}"),
+            robot: robot(),
+            episodes: episodes.iter().map(|(n, _)| meta(u, *n)).collect(),
+            lengths: Vec::new(),
+            search_s: 0.0,
+            nodes: 3,
+            valid_nodes: 2,
+        };
+        let trs: Vec<&Trajectory> = episodes.iter().map(|(_, t)| *t).collect();
+        write_unit(dir, record, &trs).expect("unit written");
+    }
+
+    #[test]
+    fn a_trajectory_two_seeds_found_is_stored_once_with_both_nodes() {
+        let dir = std::env::temp_dir().join(format!("md-lerobot-dedupe-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let a = trajectory(20, |t| t.sin());
+        let b = trajectory(20, |t| t.cos());
+        // Another seed's copy of `a`, and a motion ten quanta away from it (distinct).
+        let a2 = a.clone();
+        let c = trajectory(20, |t| t.sin() + 10.0 * distinct::HASH_QUANTUM);
+        unit(&dir, 0, &[(4, &a), (7, &b)]);
+        unit(&dir, 1, &[(2, &a2), (3, &c)]);
+        let sweep = SweepInfo {
+            config: String::new(),
+            units_total: 2,
+            versions: BTreeMap::new(),
+        };
+        let totals = finalize(&dir, &sweep).expect("finalized");
+        assert_eq!(
+            (totals.episodes, totals.duplicates, totals.frames),
+            (3, 1, 60)
+        );
+        let ds = Dataset::open(&dir).expect("opens");
+        let (first, second) = (&ds.episodes[0].0, &ds.episodes[1].0);
+        assert_eq!(first.sources, vec!["search0:4", "search1:2"]);
+        assert_eq!(second.sources, vec!["search0:7"]);
+        assert_eq!(ds.episodes[2].0.sources, vec!["search1:3"]);
+        assert_ne!(first.trajectory_hash, ds.episodes[2].0.trajectory_hash);
+        assert_eq!(first.trajectory_hash.len(), 64);
+
+        // LeRobot's statistics: per episode in the episodes table, over the dataset in
+        // stats.json, reduced to the last axis (body_pos_w: x, y, z).
+        let eb = read_parquet(&dir.join("meta/episodes/chunk-000/file-000.parquet")).expect("read");
+        let col = |name: &str| {
+            eb[0]
+                .column_by_name(name)
+                .unwrap_or_else(|| panic!("no column {name}"))
+                .as_list::<i32>()
+                .value(1)
+        };
+        let max = col("stats/body_pos_w/max");
+        let max = max.as_primitive::<arrow_array::types::Float64Type>();
+        // Episode 1 (b): bodies at x = 0.1 t for t up to 19/50 s, y 0 and 0.1, z 0.8 and 0.
+        assert_eq!(max.len(), 3);
+        assert!((max.value(0) - 0.1 * 19.0 / 50.0).abs() < 1e-12);
+        assert_eq!((max.value(1), max.value(2)), (0.1, 0.8));
+        let q50 = col("stats/contact/q50");
+        // Left foot in contact on even frames, 10 of 20: the inverse-CDF median is 0.
+        assert_eq!(
+            q50.as_primitive::<arrow_array::types::Float64Type>()
+                .value(0),
+            0.0
+        );
+        let stats: Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join("meta/stats.json")).expect("stats"),
+        )
+        .expect("JSON");
+        assert_eq!(
+            stats["body_pos_w"]["mean"].as_array().map(Vec::len),
+            Some(3)
+        );
+        assert_eq!(
+            stats["observation.state"]["q99"].as_array().map(Vec::len),
+            Some(9)
+        );
+        assert_eq!(stats["joint_pos"]["count"], json!([60]));
+        let info: Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join("meta/info.json")).expect("info"),
+        )
+        .expect("JSON");
+        assert_eq!(info["fps"], json!(50));
+        assert!(info["video_files_size_in_mb"].as_u64() > Some(0));
+
+        // tasks.parquet: the text, indexed for pandas.
+        let file = std::fs::File::open(dir.join("meta/tasks.parquet")).expect("tasks");
+        let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
+            .expect("parquet");
+        let pandas: Value = serde_json::from_str(
+            reader
+                .schema()
+                .metadata()
+                .get("pandas")
+                .expect("pandas metadata"),
+        )
+        .expect("JSON");
+        assert_eq!(pandas["index_columns"], json!(["task"]));
+        let _ = std::fs::remove_dir_all(dir);
+    }
 }

@@ -1,6 +1,7 @@
 //! The Parquet dataset in the LeRobot v3 layout and its exports (DESIGN.md section 9).
 #![warn(missing_docs)]
 
+pub mod distinct;
 pub mod episodes;
 pub mod export;
 pub mod frames;
@@ -8,3 +9,4 @@ pub mod io;
 pub mod lerobot;
 pub mod nodes;
 pub mod npz;
+pub mod stats;

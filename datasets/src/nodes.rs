@@ -222,6 +222,8 @@ pub struct Summary {
     pub band: String,
     /// Program text.
     pub program: String,
+    /// The island the node lives on.
+    pub island: u32,
 }
 
 impl Summary {
@@ -247,7 +249,7 @@ pub fn read_summary(path: &Path) -> Result<Vec<Summary>, String> {
                 .cloned()
                 .ok_or_else(|| err(&format!("no column {name}")))
         };
-        let (sid, nid, par, rep, sc, band, prog) = (
+        let (sid, nid, par, rep, sc, band, prog, isl) = (
             col("search_id")?,
             col("node_id")?,
             col("parent")?,
@@ -255,6 +257,7 @@ pub fn read_summary(path: &Path) -> Result<Vec<Summary>, String> {
             col("score")?,
             col("band")?,
             col("program")?,
+            col("island")?,
         );
         let bad = || err(&"unexpected column type");
         let sid = sid.as_any().downcast_ref::<StringArray>().ok_or_else(bad)?;
@@ -270,6 +273,7 @@ pub fn read_summary(path: &Path) -> Result<Vec<Summary>, String> {
             .as_any()
             .downcast_ref::<StringArray>()
             .ok_or_else(bad)?;
+        let isl = isl.as_any().downcast_ref::<UInt32Array>().ok_or_else(bad)?;
         for i in 0..b.num_rows() {
             out.push(Summary {
                 search_id: sid.value(i).to_string(),
@@ -279,6 +283,7 @@ pub fn read_summary(path: &Path) -> Result<Vec<Summary>, String> {
                 score: sc.value(i),
                 band: band.value(i).to_string(),
                 program: prog.value(i).to_string(),
+                island: isl.value(i),
             });
         }
     }
@@ -342,7 +347,8 @@ mod tests {
                 repeat_of: Some(1),
                 score: 1.25,
                 band: "ik".into(),
-                program: "walk(plan, 2)\n".into()
+                program: "walk(plan, 2)\n".into(),
+                island: rows[2].island,
             }
         );
         assert_eq!(back[0].parent, None);

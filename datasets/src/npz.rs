@@ -65,7 +65,8 @@ fn npy(a: &Array) -> Vec<u8> {
     out
 }
 
-fn crc32(data: &[u8]) -> u32 {
+/// The CRC-32 of ZIP and PNG (polynomial 0xEDB88320).
+pub fn crc32(data: &[u8]) -> u32 {
     let mut table = [0u32; 256];
     for (i, t) in table.iter_mut().enumerate() {
         let mut c = i as u32;

@@ -26,11 +26,48 @@ pub struct TaskFigures {
     pub episodes: usize,
     /// Distinct contact-mode sequences among the episodes (seeds can find the same plan).
     pub distinct_plans: usize,
+    /// Distinct trajectory hashes among the episodes (equal to `episodes` in a dataset the
+    /// writer deduplicated).
+    pub distinct_trajectories: usize,
+    /// Nodes that produced the task's episodes (each episode's `source_nodes`).
+    pub source_nodes: usize,
+    /// Pairwise joint-space distance between the task's episodes
+    /// (`datasets::distinct::joint_distance`), `None` with fewer than two episodes.
+    pub joint_distance: Option<Spread>,
     /// Frames.
     pub frames: usize,
     /// Lowest TO cost.
     pub best_cost: Option<f64>,
 }
+
+/// Smallest, median and largest of a set of values.
+#[derive(Clone, Debug, Serialize)]
+pub struct Spread {
+    /// Smallest.
+    pub min: f64,
+    /// Median (the lower middle value of an even count).
+    pub median: f64,
+    /// Largest.
+    pub max: f64,
+    /// Values.
+    pub count: usize,
+}
+
+impl Spread {
+    fn of(mut v: Vec<f64>) -> Option<Spread> {
+        v.sort_by(f64::total_cmp);
+        Some(Spread {
+            min: *v.first()?,
+            median: v[(v.len() - 1) / 2],
+            max: *v.last()?,
+            count: v.len(),
+        })
+    }
+}
+
+/// Episodes per task whose pairwise distances `inspect` computes (the first ones, in episode
+/// order): the pairs grow with the square, 500 episodes are 124,750 pairs.
+pub const MAX_DISTANCE_EPISODES: usize = 500;
 
 /// The whole dataset's figures.
 #[derive(Clone, Debug, Serialize)]
@@ -61,6 +98,24 @@ pub fn inspect(dir: &Path) -> Result<Inspection, String> {
     let units = manifest["units"].as_array().cloned().unwrap_or_default();
     let mut by: BTreeMap<String, TaskFigures> = BTreeMap::new();
     let mut plans: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    let mut hashes: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    let mut resampled: BTreeMap<String, Vec<Vec<f64>>> = BTreeMap::new();
+    let joints = ds.robot.as_ref().map_or(0, |r| r.joint_names.len());
+    ds.each_episode(|e, batches| {
+        let task = &ds.episodes[e].0.task_id;
+        let kept = resampled.entry(task.clone()).or_default();
+        if kept.len() >= MAX_DISTANCE_EPISODES {
+            return Ok(());
+        }
+        let mut q = Vec::new();
+        for b in &batches {
+            q.extend(datasets::frames::f64_column(b, "joint_pos")?.0);
+        }
+        if let Some(r) = datasets::distinct::resampled_joints(&q, joints) {
+            kept.push(r);
+        }
+        Ok(())
+    })?;
     for u in &units {
         let (Some(task), Some(sid)) = (u["task"].as_str(), u["search_id"].as_str()) else {
             return Err(format!(
@@ -88,13 +143,29 @@ pub fn inspect(dir: &Path) -> Result<Inspection, String> {
         f.episodes += 1;
         f.frames += p.length as usize;
         f.best_cost = Some(f.best_cost.map_or(m.cost, |c| c.min(m.cost)));
+        f.source_nodes += m.sources.len();
         plans
             .entry(m.task_id.clone())
             .or_default()
             .insert(m.contact_plan.clone());
+        hashes
+            .entry(m.task_id.clone())
+            .or_default()
+            .insert(m.trajectory_hash.clone());
     }
     for (t, f) in by.iter_mut() {
         f.distinct_plans = plans.get(t).map_or(0, |s| s.len());
+        f.distinct_trajectories = hashes.get(t).map_or(0, |s| s.len());
+        let r = resampled.get(t).map_or(&[][..], |v| &v[..]);
+        let mut d = Vec::new();
+        for (i, a) in r.iter().enumerate() {
+            d.extend(
+                r[i + 1..]
+                    .iter()
+                    .map(|b| datasets::distinct::joint_distance(a, b)),
+            );
+        }
+        f.joint_distance = Spread::of(d);
         f.valid_pct = if f.nodes > 0 {
             100.0 * f.valid as f64 / f.nodes as f64
         } else {
@@ -128,6 +199,19 @@ pub fn table(r: &Inspection) -> String {
             t.distinct_plans,
             t.frames,
             t.best_cost.map_or("-".into(), |c| format!("{c:.3e}"))
+        ));
+    }
+    s.push_str("diversity (distinct: contact-mode sequences; trajectories by hash; joint distance: RMS rad between episodes, time-normalised)\n");
+    for t in &r.tasks {
+        let d = t.joint_distance.as_ref().map_or("-".into(), |d| {
+            format!(
+                "min {:.3} median {:.3} max {:.3} over {} pairs",
+                d.min, d.median, d.max, d.count
+            )
+        });
+        s.push_str(&format!(
+            "  {:<50} {} contact sequences, {} trajectories from {} nodes; joint distance {d}\n",
+            t.task, t.distinct_plans, t.distinct_trajectories, t.source_nodes
         ));
     }
     s.push_str(&format!(

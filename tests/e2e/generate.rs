@@ -76,35 +76,64 @@ fn python() -> String {
     std::env::var("MOTIONDISCO_PYTHON").unwrap_or_else(|_| "python3".to_string())
 }
 
-/// Whether pyarrow and numpy import; in CI (MOTIONDISCO_REQUIRE_PYARROW=1) they must.
-fn pyarrow_available() -> bool {
-    let ok = Command::new(python())
-        .args(["-c", "import pyarrow, numpy"])
+/// Whether `python -c "import {modules}"` succeeds; when the environment variable `require`
+/// is 1 (CI), it must, else the test fails with `install` as the remedy.
+fn imports(python: &str, modules: &str, require: &str, install: &str) -> bool {
+    let ok = Command::new(python)
+        .args(["-c", &format!("import {modules}")])
         .output()
         .is_ok_and(|o| o.status.success());
     if !ok {
         assert!(
-            std::env::var("MOTIONDISCO_REQUIRE_PYARROW").as_deref() != Ok("1"),
-            "MOTIONDISCO_REQUIRE_PYARROW=1 but `{} -c 'import pyarrow, numpy'` fails: pip install pyarrow numpy",
-            python()
+            std::env::var(require).as_deref() != Ok("1"),
+            "{require}=1 but `{python} -c 'import {modules}'` fails: {install}"
         );
-        eprintln!(
-            "skipped the Python checks: pyarrow is not installed (pip install pyarrow numpy)"
-        );
+        eprintln!("skipped the checks that need {modules}: {install}");
     }
     ok
 }
 
+/// Whether pyarrow and numpy import; in CI (MOTIONDISCO_REQUIRE_PYARROW=1) they must.
+fn pyarrow_available() -> bool {
+    imports(
+        &python(),
+        "pyarrow, numpy",
+        "MOTIONDISCO_REQUIRE_PYARROW",
+        "pip install pyarrow numpy",
+    )
+}
+
+/// The Python that has `lerobot` (MOTIONDISCO_LEROBOT_PYTHON, else the one of the checks).
+fn lerobot_python() -> String {
+    std::env::var("MOTIONDISCO_LEROBOT_PYTHON").unwrap_or_else(|_| python())
+}
+
+/// Whether LeRobot's loader imports; in CI (MOTIONDISCO_REQUIRE_LEROBOT=1) it must.
+fn lerobot_available() -> bool {
+    imports(
+        &lerobot_python(),
+        "lerobot.datasets.lerobot_dataset",
+        "MOTIONDISCO_REQUIRE_LEROBOT",
+        "see the lerobot pip lines of .ci/run",
+    )
+}
+
 fn check_py(args: &[&Path]) {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/python/check_dataset.py");
-    let out = Command::new(python())
-        .arg(script)
+    run_py(&python(), "check_dataset.py", args);
+}
+
+fn run_py(python: &str, script: &str, args: &[&Path]) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../tests/python")
+        .join(script);
+    let out = Command::new(python)
+        .arg(path)
         .args(args)
         .output()
         .expect("python runs");
     assert!(
         out.status.success(),
-        "check_dataset.py {:?}: {}{}",
+        "{script} {:?}: {}{}",
         args,
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
@@ -172,9 +201,27 @@ fn a_builtin_sweep_writes_a_dataset_that_pyarrow_reads_and_checks() {
     assert!(
         t["distinct_plans"].as_u64() >= Some(1) && t["distinct_plans"].as_u64() <= Some(episodes)
     );
+    // Distinct episodes: one per trajectory hash, the repeats of the seeds merged into them
+    // with their nodes; the units found as many as are stored plus those merged.
+    assert_eq!(t["distinct_trajectories"].as_u64(), Some(episodes));
+    let found: u64 = v["units"]
+        .as_array()
+        .expect("units")
+        .iter()
+        .map(|u| u["episodes"].as_u64().expect("episodes"))
+        .sum();
+    assert_eq!(
+        manifest["duplicate_episodes_merged"].as_u64(),
+        Some(found - episodes)
+    );
+    assert!(t["source_nodes"].as_u64() >= Some(found));
+    if episodes >= 2 {
+        assert!(t["joint_distance"]["min"].as_f64() > Some(0.0), "{t}");
+    }
 
-    // Plots: per task the feet and hands of every episode (4 bodies × 3 axes), per search
-    // its best score.
+    // Plots, PNG and SVG of each: per task the feet and hands of every episode (4 bodies × 3
+    // axes, one line each) with its contact lanes, per search the progress per island; and
+    // the summary page that shows them.
     let plots = scratch("plots");
     let out = motiondisco(&[
         "inspect",
@@ -188,21 +235,37 @@ fn a_builtin_sweep_writes_a_dataset_that_pyarrow_reads_and_checks() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let svg =
-        std::fs::read_to_string(plots.join("step_forward.default.stand_forward_end_effectors.svg"))
-            .expect("the end-effector plot");
-    assert_eq!(svg.matches("<path").count() as u64, 12 * episodes);
+    let stem = "step_forward.default.stand_forward_end_effectors";
+    let svg = std::fs::read_to_string(plots.join(format!("{stem}.svg"))).expect("the plot");
+    // Series are the paths not drawn in the grid's grey (frames and ticks).
+    let grey = svg.matches("stroke=\"#888888\"").count();
+    assert_eq!((svg.matches("<path").count() - grey) as u64, 12 * episodes);
+    // Both feet touch the ground at some time in every episode: a lane interval under each
+    // of their six panels.
+    let legend_and_background = 1 + episodes as usize;
+    assert!(svg.matches("<rect").count() - legend_and_background >= 6 * episodes as usize);
+    let mut pngs = vec![plots.join(format!("{stem}.png"))];
     for seed in [0, 1] {
-        let f = plots.join(format!(
-            "step_forward.default.stand_forward.s{seed}_best_score.svg"
-        ));
+        let base = format!("step_forward.default.stand_forward.s{seed}_search");
+        let f = plots.join(format!("{base}.svg"));
         assert!(
             std::fs::read_to_string(&f).is_ok_and(|s| s.contains("<path")),
             "{}",
             f.display()
         );
+        pngs.push(plots.join(format!("{base}.png")));
     }
-    let _ = std::fs::remove_dir_all(plots);
+    let html = std::fs::read_to_string(plots.join("index.html")).expect("index.html");
+    for p in &pngs {
+        let name = p.file_name().and_then(|n| n.to_str()).expect("name");
+        assert!(
+            html.contains(&format!("src=\"{name}\"")),
+            "index.html lacks {name}"
+        );
+    }
+    // One table row per episode, and nothing fetched from elsewhere.
+    assert_eq!(html.matches("<tr><td>").count() as u64, episodes);
+    assert!(!html.contains("http://") && !html.contains("https://"));
 
     // Exports, one file per episode in each format.
     let ex = scratch("exports");
@@ -241,8 +304,15 @@ fn a_builtin_sweep_writes_a_dataset_that_pyarrow_reads_and_checks() {
     if pyarrow_available() {
         check_py(&[Path::new("dataset"), dir]);
         check_py(&[Path::new("exports"), dir, &dirs[0], &dirs[1], &dirs[2]]);
+        let mut png = vec![Path::new("png")];
+        png.extend(pngs.iter().map(PathBuf::as_path));
+        check_py(&png);
+    }
+    if lerobot_available() {
+        run_py(&lerobot_python(), "check_lerobot.py", &[dir]);
     }
     let _ = std::fs::remove_dir_all(ex);
+    let _ = std::fs::remove_dir_all(plots);
 }
 
 #[test]
@@ -384,4 +454,49 @@ fn bad_sweep_input_is_named_and_exits_2() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--shard"));
     let _ = std::fs::remove_dir_all(d);
+}
+
+/// The README's first command (sweeps/quickstart.toml, four seeds) in a debug build takes
+/// minutes: `cargo test -p generator --test e2e -- --ignored quickstart`.
+#[test]
+#[ignore = "the README's quickstart sweep takes minutes in a debug build"]
+fn the_readme_quickstart_dataset_is_distinct_and_loads_in_lerobot() {
+    let dir = scratch("quickstart");
+    let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("../sweeps/quickstart.toml");
+    let mut c = Command::new(env!("CARGO_BIN_EXE_motiondisco"));
+    c.args(["generate", "--json", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&dir)
+        .env_remove("SLURM_ARRAY_TASK_ID")
+        .env_remove("SLURM_ARRAY_TASK_COUNT");
+    let v = run_ok(c);
+    let found: u64 = v["units"]
+        .as_array()
+        .expect("units")
+        .iter()
+        .map(|u| u["episodes"].as_u64().expect("episodes"))
+        .sum();
+    let ds = datasets::lerobot::Dataset::open(&dir).expect("the dataset opens");
+    let mut hashes: Vec<(&str, &str)> = ds
+        .episodes
+        .iter()
+        .map(|(m, _)| (m.task_id.as_str(), m.trajectory_hash.as_str()))
+        .collect();
+    let stored = hashes.len();
+    hashes.sort_unstable();
+    hashes.dedup();
+    assert_eq!(hashes.len(), stored, "two stored episodes share a hash");
+    let sources: usize = ds.episodes.iter().map(|(m, _)| m.sources.len()).sum();
+    assert!(sources as u64 >= found);
+    eprintln!(
+        "quickstart: {found} episodes found by the searches, {stored} distinct stored, {sources} source nodes"
+    );
+    if pyarrow_available() {
+        check_py(&[Path::new("dataset"), &dir]);
+    }
+    if lerobot_available() {
+        run_py(&lerobot_python(), "check_lerobot.py", &[&dir]);
+    }
+    let _ = std::fs::remove_dir_all(dir);
 }

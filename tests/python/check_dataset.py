@@ -7,6 +7,7 @@ Exits non-zero with a message on the first failed check; prints a one-line summa
 """
 
 import json
+import os
 import pathlib
 import sys
 
@@ -135,11 +136,40 @@ def check_dataset(root):
                     start = None
     expect(worst < SLIP_TOL, f"a foot slid {worst:.4f} m while in contact")
     stats = json.loads((root / "meta/stats.json").read_text())
-    for name in ("joint_pos", "root_pos_w", "body_pos_w"):
+    for name in ("joint_pos", "root_pos_w", "body_pos_w", "observation.state", "action"):
         s = stats[name]
-        expect(np.array(s["mean"]).shape == tuple(feats[name]["shape"]), f"stats {name} shape")
+        # LeRobot reduces every axis but the last: a [30, 3] feature has statistics of shape [3].
+        last = feats[name]["shape"][-1]
+        expect(np.array(s["mean"]).shape == (last,), f"stats {name} shape")
         expect(s["count"] == [n], f"stats {name} count")
-        expect(np.allclose(np.array(s["min"]), arr(data, name).min(axis=0)), f"stats {name} min")
+        values = arr(data, name).reshape(-1, last)
+        expect(np.allclose(np.array(s["min"]), values.min(axis=0)), f"stats {name} min")
+        expect(np.allclose(np.array(s["max"]), values.max(axis=0)), f"stats {name} max")
+        q = [np.array(s[k]) for k in ("q01", "q10", "q50", "q90", "q99")]
+        expect(all((a <= b + 1e-12).all() for a, b in zip(q, q[1:])), f"stats {name}: quantiles out of order")
+    # The fields a current lerobot (DatasetInfo) requires: integer fps, positive sizes.
+    for key in ("chunks_size", "data_files_size_in_mb", "video_files_size_in_mb"):
+        expect(isinstance(info[key], int) and info[key] > 0, f"info.json {key} {info[key]!r}")
+    expect(isinstance(fps, int), f"info.json fps {fps!r} is not an integer")
+    # observation.state and action as documented: root pose and joints; the next frame's joints.
+    state = arr(data, "observation.state")
+    expect(np.array_equal(state, np.float32(np.concatenate(
+        [arr(data, "root_pos_w"), arr(data, "root_quat_w"), q_all := arr(data, "joint_pos")], axis=1))),
+        "observation.state is not the float32 root pose and joint positions")
+    action = arr(data, "action")
+    for row in episodes.to_pylist():
+        lo, hi = row["dataset_from_index"], row["dataset_to_index"]
+        nxt = np.minimum(np.arange(lo, hi) + 1, hi - 1)
+        expect(np.array_equal(action[lo:hi], np.float32(q_all[nxt])),
+               f"episode {row['episode_index']}: action is not the next frame's joint positions")
+    # Distinct episodes: no two of a task share a trajectory hash, and each names its nodes.
+    rows = episodes.to_pylist()
+    keys = [(r["task_id"], r["trajectory_hash"]) for r in rows]
+    expect(len(set(keys)) == len(keys), "two episodes of a task share a trajectory hash")
+    expect(all(r["source_count"] == len(r["source_nodes"]) >= 1 for r in rows), "episode provenance")
+    # pandas (LeRobot's reader of tasks.parquet) sees the task text as the frame's index.
+    meta = json.loads(tasks.schema.metadata[b"pandas"])
+    expect(meta["index_columns"] == ["task"], f"tasks.parquet pandas index {meta['index_columns']}")
     print(f"dataset ok: {episodes.num_rows} episodes, {n} frames, worst foot slip {worst:.4f} m")
 
 
@@ -188,11 +218,88 @@ def check_exports(root, bm, mj, csv):
         # Frame 3 at 30 fps is t = 0.1 s, frame 5 at 50 fps.
         if frames30 > 3:
             expect(np.allclose(c[3, 7:], q[5], atol=1e-8), "lafan resampling")
-    print(f"exports ok: {len(rows)} episodes in three formats")
+    com = check_com_velocities(data, rows, bm, isaac_bodies, joints)
+    print(f"exports ok: {len(rows)} episodes in three formats; {com}")
+
+
+def check_com_velocities(data, rows, bm, isaac_bodies, joints):
+    """BeyondMimic's body_lin_vel_w against Pinocchio: from each frame's stored root pose and
+    velocity and joint positions and velocities, the world velocity of every body's centre of
+    mass (the joint's merged link inertia), Isaac Lab's body_lin_vel_w."""
+    try:
+        import pinocchio as pin
+    except ImportError:
+        expect(os.environ.get("MOTIONDISCO_REQUIRE_PIN") != "1",
+               "MOTIONDISCO_REQUIRE_PIN=1 but pinocchio does not import: pip install pin")
+        return "centre-of-mass velocities not checked (pip install pin)"
+    urdf = pathlib.Path(__file__).resolve().parents[2] / "robots/g1/g1_29dof.urdf"
+    model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+    pd = model.createData()
+    jid = {model.names[i]: i for i in range(2, model.njoints)}
+    body_joint = [model.frames[model.getFrameId(b, pin.BODY)].parentJoint for b in isaac_bodies]
+    cols = {c: arr(data, c) for c in ("root_pos_w", "root_quat_w", "joint_pos", "joint_vel",
+                                      "root_lin_vel_w", "root_ang_vel_w")}
+    worst, apart = 0.0, 0.0
+    for row in rows:
+        lo, hi = row["dataset_from_index"], row["dataset_to_index"]
+        stem = f"{row['episode_index']:06d}_{row['scene']}_{row['variation']}_{row['goal']}"
+        z = np.load(pathlib.Path(bm) / f"{stem}.npz")
+        # Every fifth frame: the check is per frame, and neighbours add nothing new.
+        for k in range(0, hi - lo, 5):
+            i = lo + k
+            w, x, y, zq = cols["root_quat_w"][i]
+            q = np.zeros(model.nq)
+            q[:3] = cols["root_pos_w"][i]
+            q[3:7] = [x, y, zq, w]
+            v = np.zeros(model.nv)
+            rot = pin.Quaternion(w, x, y, zq).toRotationMatrix()
+            # The free flyer's tangent is in the base frame; the dataset's root rates are world.
+            v[:3] = rot.T @ cols["root_lin_vel_w"][i]
+            v[3:6] = rot.T @ cols["root_ang_vel_w"][i]
+            for n, j in jid.items():
+                c = joints.index(n)
+                q[model.joints[j].idx_q] = cols["joint_pos"][i][c]
+                v[model.joints[j].idx_v] = cols["joint_vel"][i][c]
+            pin.forwardKinematics(model, pd, q, v)
+            for b, j in enumerate(body_joint):
+                vel = pd.v[j]
+                local = vel.linear + np.cross(vel.angular, model.inertias[j].lever)
+                want = pd.oMi[j].rotation @ local
+                worst = max(worst, np.abs(z["body_lin_vel_w"][k, b] - want).max())
+                apart = max(apart, np.abs(pd.oMi[j].rotation @ vel.linear - want).max())
+    # The stored rates are the solver's analytic ones; what is left is round-off.
+    expect(worst < 1e-6, f"beyondmimic body_lin_vel_w is {worst:.2e} m/s off Pinocchio's centre-of-mass velocity")
+    return (f"centre-of-mass velocities match Pinocchio to {worst:.1e} m/s "
+            f"(link origins move up to {apart:.3f} m/s apart from them)")
+
+
+def check_png(files):
+    """Each file a PNG that zlib inflates to its rows, drawn in more than the background."""
+    import struct
+    import zlib
+    for f in files:
+        b = pathlib.Path(f).read_bytes()
+        expect(b[:8] == b"\x89PNG\r\n\x1a\n", f"{f}: not a PNG")
+        pos, chunks = 8, {}
+        while pos < len(b):
+            (n,) = struct.unpack(">I", b[pos:pos + 4])
+            kind, body = b[pos + 4:pos + 8], b[pos + 8:pos + 8 + n]
+            (crc,) = struct.unpack(">I", b[pos + 8 + n:pos + 12 + n])
+            expect(zlib.crc32(kind + body) == crc, f"{f}: chunk {kind} CRC")
+            chunks[kind] = chunks.get(kind, b"") + body
+            pos += 12 + n
+        w, h, depth, colour = struct.unpack(">IIBB", chunks[b"IHDR"][:10])
+        raw = zlib.decompress(chunks[b"IDAT"])
+        expect((depth, colour) == (8, 3) and len(raw) == h * (w + 1), f"{f}: {len(raw)} bytes for {w}x{h}")
+        px = np.frombuffer(raw, dtype=np.uint8).reshape(h, w + 1)
+        expect((px[:, 0] == 0).all() and len(np.unique(px[:, 1:])) > 3, f"{f}: rows or colours")
+    print(f"png ok: {len(files)} files")
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == "dataset":
+    if len(sys.argv) >= 3 and sys.argv[1] == "png":
+        check_png(sys.argv[2:])
+    elif len(sys.argv) == 3 and sys.argv[1] == "dataset":
         check_dataset(pathlib.Path(sys.argv[2]))
     elif len(sys.argv) == 6 and sys.argv[1] == "exports":
         check_exports(pathlib.Path(sys.argv[2]), *sys.argv[3:])

@@ -350,6 +350,8 @@ fn run_unit(o: &SweepOptions, u: &Unit, multi: &MultiProgress) -> Result<UnitRep
     // Distinct valid plans: the cheapest node of each contact-mode sequence (the lowest id
     // among equals), in node order.
     let mut best: BTreeMap<String, (usize, Outcome)> = BTreeMap::new();
+    // Every valid node of each contact-mode sequence: the episode's provenance.
+    let mut sources: BTreeMap<String, Vec<usize>> = BTreeMap::new();
     // What the search found: children, each program once (a root is the scene's start, and
     // a repeat its earlier node's program).
     for n in state.tree.evaluated_nodes().filter(|n| n.valid) {
@@ -375,6 +377,7 @@ fn run_unit(o: &SweepOptions, u: &Unit, multi: &MultiProgress) -> Result<UnitRep
             )));
         }
         let key = serde_json::to_string(&plan.modes).map_err(|e| internal(e.to_string()))?;
+        sources.entry(key.clone()).or_default().push(n.id);
         let better = best
             .get(&key)
             .is_none_or(|(_, b)| b.to.as_ref().is_some_and(|b| to.cost < b.cost));
@@ -382,8 +385,11 @@ fn run_unit(o: &SweepOptions, u: &Unit, multi: &MultiProgress) -> Result<UnitRep
             best.insert(key, (n.id, out));
         }
     }
-    let mut chosen: Vec<(usize, Outcome)> = best.into_values().collect();
-    chosen.sort_by_key(|(id, _)| *id);
+    let mut chosen: Vec<(usize, Outcome, Vec<usize>)> = best
+        .into_iter()
+        .map(|(k, (id, out))| (id, out, sources.remove(&k).unwrap_or_default()))
+        .collect();
+    chosen.sort_by_key(|(id, _, _)| *id);
     // The evaluator's model, which the kinematic stages load; a rules-only sweep has none.
     let loaded;
     let model = match reevaluate.model() {
@@ -397,21 +403,14 @@ fn run_unit(o: &SweepOptions, u: &Unit, multi: &MultiProgress) -> Result<UnitRep
     let id = search_id(&u.task.to_string(), u.seed);
     let mut metas = Vec::new();
     let mut trajectories = Vec::new();
-    for (node_id, out) in &chosen {
+    for (node_id, out, from) in &chosen {
         let n = &state.tree.nodes[*node_id];
         let (Some(plan), Some(to)) = (&out.eval.plan, &out.to) else {
             continue;
         };
-        metas.push(episode_meta(
-            &task,
-            u,
-            &id,
-            n,
-            plan,
-            to,
-            out,
-            &o.config.search.backend,
-        )?);
+        let mut meta = episode_meta(&task, u, &id, n, plan, to, out, &o.config.search.backend)?;
+        meta.sources = from.iter().map(|f| format!("{id}:{f}")).collect();
+        metas.push(meta);
         trajectories.push(&to.trajectory);
     }
     let valid = summary.valid;
@@ -482,6 +481,8 @@ fn episode_meta(
         found_s: n.clock.created_s,
         to_s: out.timing.to.map_or(0.0, |d| d.as_secs_f64()),
         unit: u.index,
+        trajectory_hash: String::new(), // set when the dataset is assembled
+        sources: Vec::new(),
     })
 }
 
