@@ -22,9 +22,13 @@ fn sweep_config() -> PathBuf {
 }
 
 fn generate(out: &Path, extra: &[&str]) -> Command {
+    generate_with(&sweep_config(), out, extra)
+}
+
+fn generate_with(config: &Path, out: &Path, extra: &[&str]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_motiondisco"));
     c.args(["generate", "--config"])
-        .arg(sweep_config())
+        .arg(config)
         .arg("--out")
         .arg(out)
         .args(extra)
@@ -32,6 +36,16 @@ fn generate(out: &Path, extra: &[&str]) -> Command {
         .env_remove("SLURM_ARRAY_TASK_ID")
         .env_remove("SLURM_ARRAY_TASK_COUNT");
     c
+}
+
+/// The sum of `field` over the units of a `generate --json` summary.
+fn unit_total(v: &Value, field: &str) -> u64 {
+    v["units"]
+        .as_array()
+        .expect("units")
+        .iter()
+        .map(|u| u[field].as_u64().expect(field))
+        .sum()
 }
 
 fn run_ok(mut c: Command) -> Value {
@@ -191,12 +205,7 @@ fn a_builtin_sweep_writes_a_dataset_that_pyarrow_reads_and_checks() {
     let t = &ins["tasks"][0];
     assert_eq!(t["task"], "step_forward/default/stand_forward");
     assert_eq!(t["searches"], 2);
-    let nodes: u64 = v["units"]
-        .as_array()
-        .expect("units")
-        .iter()
-        .map(|u| u["nodes"].as_u64().expect("nodes"))
-        .sum();
+    let nodes = unit_total(v, "nodes");
     assert_eq!(t["nodes"].as_u64(), Some(nodes));
     assert!(
         t["distinct_plans"].as_u64() >= Some(1) && t["distinct_plans"].as_u64() <= Some(episodes)
@@ -204,12 +213,7 @@ fn a_builtin_sweep_writes_a_dataset_that_pyarrow_reads_and_checks() {
     // Distinct episodes: one per trajectory hash, the repeats of the seeds merged into them
     // with their nodes; the units found as many as are stored plus those merged.
     assert_eq!(t["distinct_trajectories"].as_u64(), Some(episodes));
-    let found: u64 = v["units"]
-        .as_array()
-        .expect("units")
-        .iter()
-        .map(|u| u["episodes"].as_u64().expect("episodes"))
-        .sum();
+    let found = unit_total(&v, "episodes");
     assert_eq!(
         manifest["duplicate_episodes_merged"].as_u64(),
         Some(found - episodes)
@@ -463,20 +467,9 @@ fn bad_sweep_input_is_named_and_exits_2() {
 fn the_readme_quickstart_dataset_is_distinct_and_loads_in_lerobot() {
     let dir = scratch("quickstart");
     let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("../sweeps/quickstart.toml");
-    let mut c = Command::new(env!("CARGO_BIN_EXE_motiondisco"));
-    c.args(["generate", "--json", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&dir)
-        .env_remove("SLURM_ARRAY_TASK_ID")
-        .env_remove("SLURM_ARRAY_TASK_COUNT");
+    let c = generate_with(&cfg, &dir, &["--json"]);
     let v = run_ok(c);
-    let found: u64 = v["units"]
-        .as_array()
-        .expect("units")
-        .iter()
-        .map(|u| u["episodes"].as_u64().expect("episodes"))
-        .sum();
+    let found = unit_total(&v, "episodes");
     let ds = datasets::lerobot::Dataset::open(&dir).expect("the dataset opens");
     let mut hashes: Vec<(&str, &str)> = ds
         .episodes
