@@ -23,6 +23,19 @@ pub enum Error {
         /// The start of the body.
         body: String,
     },
+    /// The server refused the key (401) or its permissions (403): no retry and no other call
+    /// can succeed, so the run stops.
+    #[error("HTTP {status} from {url}: the key in {key_var} was refused ({body})")]
+    Refused {
+        /// Status code.
+        status: u16,
+        /// Endpoint.
+        url: String,
+        /// The environment variable the key came from.
+        key_var: String,
+        /// The start of the body.
+        body: String,
+    },
     /// No answer within the per-request timeout, on every attempt.
     #[error("no reply from {url} within {timeout_s} s ({attempts} attempts)")]
     Timeout {
@@ -59,6 +72,14 @@ pub enum Error {
         /// Spent so far, USD.
         spent: f64,
     },
+    /// The wall-time budget ends before the call could be made or tried again.
+    #[error("the wall-time budget is spent before {url} could answer ({why})")]
+    Deadline {
+        /// Endpoint.
+        url: String,
+        /// What was waited for (the server's retry-after, a backoff, an attempt).
+        why: String,
+    },
     /// A replay file has no record for the request.
     #[error("{file}: no recorded reply for request {key} ({what})")]
     ReplayMissing {
@@ -88,7 +109,65 @@ pub enum Error {
 impl Error {
     /// Whether the error is the user's to fix (a CLI exits 2 on these).
     pub fn is_bad_input(&self) -> bool {
-        matches!(self, Error::Config(_) | Error::ReplayMissing { .. })
+        matches!(
+            self,
+            Error::Config(_) | Error::ReplayMissing { .. } | Error::Refused { .. }
+        )
+    }
+
+    /// The error with `f` applied to every text it carries (to redact keys before the text is
+    /// shown or stored).
+    pub fn map_text(self, f: impl Fn(&str) -> String) -> Error {
+        match self {
+            Error::Status { status, url, body } => Error::Status {
+                status,
+                url: f(&url),
+                body: f(&body),
+            },
+            Error::Refused {
+                status,
+                url,
+                key_var,
+                body,
+            } => Error::Refused {
+                status,
+                url: f(&url),
+                key_var,
+                body: f(&body),
+            },
+            Error::Timeout {
+                url,
+                timeout_s,
+                attempts,
+            } => Error::Timeout {
+                url: f(&url),
+                timeout_s,
+                attempts,
+            },
+            Error::Connect { url, reason } => Error::Connect {
+                url: f(&url),
+                reason: f(&reason),
+            },
+            Error::Malformed { url, reason } => Error::Malformed {
+                url: f(&url),
+                reason: f(&reason),
+            },
+            Error::Deadline { url, why } => Error::Deadline {
+                url: f(&url),
+                why: f(&why),
+            },
+            Error::ReplayMissing { file, key, what } => Error::ReplayMissing {
+                file,
+                key,
+                what: f(&what),
+            },
+            Error::Config(m) => Error::Config(f(&m)),
+            Error::Plugin { lib, reason } => Error::Plugin {
+                lib,
+                reason: f(&reason),
+            },
+            e @ (Error::CostCeiling { .. } | Error::Unsupported(_)) => e,
+        }
     }
 }
 
@@ -133,6 +212,15 @@ pub struct Stats {
     pub input_tokens: u64,
     /// Reply tokens.
     pub output_tokens: u64,
+}
+
+/// Adds `n` to `a`, stopping at `u64::MAX`: token counts come from servers and plugins, and a
+/// wrapped total would read as almost nothing spent.
+fn saturating_add(a: &AtomicU64, n: u64) {
+    // The closure always returns `Some`, so the update cannot fail.
+    let _ = a.fetch_update(Ordering::Relaxed, Ordering::Relaxed, |x| {
+        Some(x.saturating_add(n))
+    });
 }
 
 /// Shared atomic counters behind `Stats`.
@@ -191,9 +279,8 @@ impl Counters {
     /// Counts a reply and its tokens.
     pub fn reply(&self, input_tokens: u64, output_tokens: u64) {
         self.ok.fetch_add(1, Ordering::Relaxed);
-        self.input_tokens.fetch_add(input_tokens, Ordering::Relaxed);
-        self.output_tokens
-            .fetch_add(output_tokens, Ordering::Relaxed);
+        saturating_add(&self.input_tokens, input_tokens);
+        saturating_add(&self.output_tokens, output_tokens);
     }
 
     /// Counts how a completion ended: its reply and tokens, or a failure.
@@ -220,5 +307,22 @@ impl Counters {
             input_tokens: g(&self.input_tokens),
             output_tokens: g(&self.output_tokens),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn token_totals_saturate_instead_of_wrapping() {
+        let c = Counters::default();
+        c.reply(u64::MAX - 1, 5);
+        c.reply(7, u64::MAX);
+        let s = c.snapshot();
+        assert_eq!(
+            (s.input_tokens, s.output_tokens, s.ok),
+            (u64::MAX, u64::MAX, 2)
+        );
     }
 }

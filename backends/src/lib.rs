@@ -8,6 +8,7 @@ pub mod builtin;
 pub mod http;
 pub mod meter;
 pub mod plugin;
+pub mod redact;
 pub mod replay;
 pub mod spec;
 pub mod types;

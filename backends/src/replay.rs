@@ -111,6 +111,10 @@ impl Replay {
             let r: Record = serde_json::from_str(line).map_err(|e| {
                 Error::Config(format!("{name}:{}: not a replay record: {e}", i + 1))
             })?;
+            if let Record::Complete { response, .. } = &r {
+                crate::types::check_cost(response.cost_usd)
+                    .map_err(|e| Error::Config(format!("{name}:{}: {e}", i + 1)))?;
+            }
             if let (None, Record::Complete { response, .. }) = (&first_model, &r) {
                 first_model = Some(response.model.clone());
             }

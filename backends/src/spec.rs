@@ -75,6 +75,9 @@ pub struct Options {
     /// The scenes the builtin planner looks tasks up in (`--scenes DIR` included); `None`:
     /// the benchmark scenes.
     pub library: Option<scenes::SceneLibrary>,
+    /// How to start plugin hosts (the binary's hidden subcommand); `None`: plugins load in
+    /// this process, where a crash in one ends the run.
+    pub plugin_host: Option<crate::plugin::Host>,
 }
 
 impl Options {
@@ -127,7 +130,7 @@ pub fn open(spec: &Spec, o: &Options) -> Result<Arc<dyn Backend>, Error> {
         Spec::Anthropic => http(Api::Anthropic, &o.anthropic_key),
         Spec::OpenAi => http(Api::OpenAi, &o.openai_key),
         Spec::Replay(f) => Ok(Arc::new(Replay::open(f, o.model.as_deref())?)),
-        Spec::Plugin(f) => Ok(Arc::new(Plugin::open(f)?)),
+        Spec::Plugin(f) => Ok(Arc::new(Plugin::open(f, o.plugin_host.as_ref())?)),
         Spec::Record(f) => {
             let inner = o.record_backend.as_deref().ok_or_else(|| {
                 Error::Config(format!(

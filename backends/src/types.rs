@@ -123,3 +123,16 @@ pub struct Response {
     /// Retries it took.
     pub retries: u32,
 }
+
+/// `usd` if it can be a cost (finite, not negative); else why not. A negative or NaN cost
+/// reported by a plugin or a replay file would otherwise lower the spent total below a
+/// `--max-cost` ceiling.
+pub fn check_cost(usd: f64) -> Result<f64, String> {
+    if usd.is_finite() && usd >= 0.0 {
+        Ok(usd)
+    } else {
+        Err(format!(
+            "cost_usd {usd} is not a cost (a finite number of dollars, 0 or more)"
+        ))
+    }
+}

@@ -3,7 +3,8 @@
 //! It answers a proposal with its parent program unchanged inside a ```python fence (the root
 //! gets a program that walks one step), and embeds a text as its letter histogram. Build with
 //! `cargo build -p motiondisco-plugin-example` and pass `--backend
-//! plugin:target/debug/libmotiondisco_plugin_example.so`.
+//! plugin:target/debug/libmotiondisco_plugin_example.so`. Setting `MOTIONDISCO_EXAMPLE_PLUGIN_CRASH_TAG`
+//! makes it segfault on matching requests (a test hook).
 
 use std::ffi::{CStr, CString, c_char};
 
@@ -22,7 +23,24 @@ walk(plan, 1)
 return plan
 ";
 
+/// A test hook: a completion whose request tag starts with this variable's value crashes the
+/// plugin with a segfault, so that tests can show a crash costs one call and not the run.
+const CRASH_VAR: &str = "MOTIONDISCO_EXAMPLE_PLUGIN_CRASH_TAG";
+
+fn crash_if_asked(request: &Value) {
+    let Ok(prefix) = std::env::var(CRASH_VAR) else {
+        return;
+    };
+    let tag = request.get("tag").and_then(Value::as_str).unwrap_or("");
+    if !prefix.is_empty() && tag.starts_with(&prefix) {
+        // SAFETY: not safe at all, on purpose: a write to an unmapped page (non-null, so that
+        // debug builds' pointer checks do not turn it into a tidy abort) is a real SIGSEGV.
+        unsafe { std::ptr::without_provenance_mut::<u8>(8).write_volatile(1) };
+    }
+}
+
 fn complete(request: &Value) -> Value {
+    crash_if_asked(request);
     let parent = request
         .pointer("/purpose/propose/parent")
         .and_then(Value::as_str)

@@ -5,13 +5,20 @@ mod retry;
 mod wire;
 
 use std::sync::OnceLock;
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 use crate::backend::{Backend, BoxFuture, Counters, Error, Event, Stats};
 use crate::types::{Request, Response};
 
-pub use retry::{RetrySettings, backoff_delay, parse_retry_after};
+pub use retry::{RetrySettings, backoff_delay, parse_retry_after, time_left};
 pub use wire::{Api, Pricing};
+
+/// Largest response body read, bytes. Replies are a few tens of KB (a program of at most
+/// 64 KiB, or a batch of embeddings); a larger body is refused unread rather than buffered
+/// (a 500 MB body took 2.1 GB of memory before this cap).
+pub const MAX_BODY_BYTES: usize = 8 << 20;
+/// Redirects followed within the configured host, at most.
+const MAX_REDIRECTS: usize = 5;
 
 /// An API key: never printed, logged or written anywhere.
 #[derive(Clone)]
@@ -127,9 +134,12 @@ impl HttpBackend {
             None if hosted => Pricing::hosted(settings.api, &settings.model),
             None => Pricing::FREE,
         };
+        let origin = reqwest::Url::parse(&base)
+            .map_err(|e| Error::Config(format!("--base-url {base}: {e}")))?;
         install_crypto();
         let client = reqwest::Client::builder()
             .connect_timeout(settings.retry.timeout)
+            .redirect(same_origin_redirects(origin))
             .build()
             .map_err(|e| Error::Config(format!("HTTP client: {e}")))?;
         Ok(HttpBackend {
@@ -147,6 +157,16 @@ impl HttpBackend {
             Api::Anthropic => format!("{}/v1{path}", self.base),
             Api::OpenAi => format!("{}{path}", self.base),
         }
+    }
+
+    /// The key's text, for redaction.
+    fn key(&self) -> Option<&str> {
+        self.settings.key.as_ref().map(Secret::expose)
+    }
+
+    /// `e` with the key and anything key-like taken out of its texts.
+    fn redacted(&self, e: Error) -> Error {
+        e.map_text(|t| crate::redact::redact(t, self.key()))
     }
 
     fn headers(&self) -> Vec<(&'static str, String)> {
@@ -194,17 +214,42 @@ impl HttpBackend {
                     e => e,
                 });
             }
-            self.counters.count(Event::Retry);
-            let delay = retry_after
-                .map(|d| d.min(r.retry_after_max))
-                .unwrap_or_else(|| backoff_delay(r, attempt, jitter_seed));
-            tokio::time::sleep(delay).await;
+            let (delay, what) = match retry_after {
+                Some(d) => (d, "its retry-after"),
+                None => (backoff_delay(r, attempt, jitter_seed), "the backoff"),
+            };
+            self.wait(url, delay, &format!("{what} after {err}"))
+                .await?;
             attempt += 1;
         }
     }
 
+    /// Sleeps `delay` before a retry, unless the deadline comes first: then the call ends now
+    /// rather than sleeping into (or past) the end of the search's wall time.
+    async fn wait(&self, url: &str, delay: Duration, why: &str) -> Result<(), Error> {
+        if time_left(self.settings.retry.deadline).is_some_and(|left| left <= delay) {
+            return Err(Error::Deadline {
+                url: url.to_string(),
+                why: format!("a wait of {:.1} s for {why}", delay.as_secs_f64()),
+            });
+        }
+        self.counters.count(Event::Retry);
+        tokio::time::sleep(delay).await;
+        Ok(())
+    }
+
     async fn attempt(&self, url: &str, body: &[u8]) -> Result<serde_json::Value, Failure> {
-        let timeout = self.settings.retry.timeout;
+        // No attempt outlives the deadline.
+        let timeout = match time_left(self.settings.retry.deadline) {
+            Some(left) if left.is_zero() => {
+                return Err(Failure::Final(Error::Deadline {
+                    url: url.to_string(),
+                    why: "no time left for another attempt".into(),
+                }));
+            }
+            Some(left) => left.min(self.settings.retry.timeout),
+            None => self.settings.retry.timeout,
+        };
         let mut req = self.client.post(url).timeout(timeout).body(body.to_vec());
         for (k, v) in self.headers() {
             req = req.header(k, v);
@@ -234,21 +279,62 @@ impl HttpBackend {
             }
         };
         let status = resp.status().as_u16();
-        let retry_after = parse_retry_after(resp.headers());
-        let bytes = match resp.bytes().await {
+        let retry_after = parse_retry_after(
+            resp.headers(),
+            SystemTime::now(),
+            self.settings.retry.retry_after_max,
+        );
+        if (300..400).contains(&status) {
+            // Only a redirect to another host is left unfollowed (see `same_origin_redirects`).
+            let to = resp
+                .headers()
+                .get("location")
+                .and_then(|v| v.to_str().ok())
+                .map_or_else(|| "nowhere".to_string(), crate::clip);
+            return Err(Failure::Final(Error::Status {
+                status,
+                url: url.to_string(),
+                body: format!(
+                    "a redirect to {to}, not followed: the key is sent only to {}",
+                    self.base
+                ),
+            }));
+        }
+        let bytes = match read_capped(resp).await {
             Ok(b) => b,
-            Err(e) if e.is_timeout() => return Err(timed_out()),
-            Err(e) => {
+            Err(BodyError::Timeout) => return Err(timed_out()),
+            Err(BodyError::TooLarge(n)) => {
+                self.counters.count(Event::Malformed);
+                let size = n.map_or_else(
+                    || format!("more than {MAX_BODY_BYTES} bytes"),
+                    |n| format!("{n} bytes (its Content-Length)"),
+                );
+                return Err(Failure::Final(Error::Malformed {
+                    url: url.to_string(),
+                    reason: format!(
+                        "the body is {size}; replies are capped at {MAX_BODY_BYTES} bytes, so it was not read"
+                    ),
+                }));
+            }
+            Err(BodyError::Cut(e)) => {
                 self.counters.count(Event::Malformed);
                 return Err(Failure::Retry(
                     Error::Malformed {
                         url: url.to_string(),
-                        reason: format!("body cut short ({})", error_chain(&e)),
+                        reason: format!("body cut short ({e})"),
                     },
                     None,
                 ));
             }
         };
+        if matches!(status, 401 | 403) {
+            return Err(Failure::Final(Error::Refused {
+                status,
+                url: url.to_string(),
+                key_var: self.settings.api.key_var().into(),
+                body: excerpt(&bytes),
+            }));
+        }
         if !(200..300).contains(&status) {
             let err = Error::Status {
                 status,
@@ -316,9 +402,9 @@ impl HttpBackend {
                     }
                     malformed_retries += 1;
                     retries += 1;
-                    self.counters.count(Event::Retry);
                     let delay = backoff_delay(&self.settings.retry, malformed_retries, jitter);
-                    tokio::time::sleep(delay).await;
+                    self.wait(&url, delay, &format!("the backoff after {reason}"))
+                        .await?;
                 }
             }
         }
@@ -349,6 +435,53 @@ enum Failure {
     Final(Error),
 }
 
+/// Follows a redirect only within the base URL's scheme, host and port: the key headers go
+/// with every request the client sends, and reqwest drops only `authorization` (not
+/// Anthropic's `x-api-key`) when a redirect leaves the host.
+fn same_origin_redirects(origin: reqwest::Url) -> reqwest::redirect::Policy {
+    reqwest::redirect::Policy::custom(move |a| {
+        let u = a.url();
+        let same = u.scheme() == origin.scheme()
+            && u.host_str() == origin.host_str()
+            && u.port_or_known_default() == origin.port_or_known_default();
+        if !same {
+            a.stop()
+        } else if a.previous().len() > MAX_REDIRECTS {
+            a.error(format!("more than {MAX_REDIRECTS} redirects"))
+        } else {
+            a.follow()
+        }
+    })
+}
+
+/// Why a body was not read whole.
+enum BodyError {
+    Timeout,
+    /// Over [`MAX_BODY_BYTES`]; the declared length when there was one.
+    TooLarge(Option<u64>),
+    Cut(String),
+}
+
+/// The body of `resp`, at most [`MAX_BODY_BYTES`]: a declared length over the cap is refused
+/// before reading, an undeclared one as soon as the cap is passed.
+async fn read_capped(mut resp: reqwest::Response) -> Result<Vec<u8>, BodyError> {
+    if let Some(n) = resp.content_length().filter(|&n| n > MAX_BODY_BYTES as u64) {
+        return Err(BodyError::TooLarge(Some(n)));
+    }
+    let mut body = Vec::new();
+    loop {
+        match resp.chunk().await {
+            Ok(Some(c)) if body.len() + c.len() > MAX_BODY_BYTES => {
+                return Err(BodyError::TooLarge(None));
+            }
+            Ok(Some(c)) => body.extend_from_slice(&c),
+            Ok(None) => return Ok(body),
+            Err(e) if e.is_timeout() => return Err(BodyError::Timeout),
+            Err(e) => return Err(BodyError::Cut(error_chain(&e))),
+        }
+    }
+}
+
 /// The start of a body, for error messages.
 fn excerpt(bytes: &[u8]) -> String {
     crate::clip(&String::from_utf8_lossy(bytes))
@@ -376,7 +509,7 @@ impl Backend for HttpBackend {
             self.counters.count(Event::Call);
             let r = self.complete_inner(request).await;
             self.counters.completion(&r);
-            r
+            r.map_err(|e| self.redacted(e))
         })
     }
 
@@ -391,7 +524,7 @@ impl Backend for HttpBackend {
                 Ok(_) => self.counters.reply(0, 0),
                 Err(_) => self.counters.count(Event::Failed),
             }
-            r
+            r.map_err(|e| self.redacted(e))
         })
     }
 

@@ -35,6 +35,7 @@ fn fast_retries() -> RetrySettings {
         base_delay: Duration::from_millis(2),
         max_delay: Duration::from_millis(20),
         retry_after_max: Duration::from_secs(5),
+        deadline: None,
     }
 }
 
@@ -147,6 +148,163 @@ async fn every_fault_is_retried_counted_and_survived() {
     assert_eq!(a.complete(&request("x", "n3")).await.unwrap().retries, 3);
     assert_eq!(a.stats().overloaded, 1);
     assert_eq!(a.stats().malformed, 2);
+}
+
+/// A hang guard, not a speed target: each guarded call would otherwise wait 30 s or more
+/// (or read a body for as long as the server sends one).
+const HANG_GUARD: Duration = Duration::from_secs(20);
+
+async fn guarded<T>(what: &str, f: impl std::future::Future<Output = T>) -> T {
+    tokio::time::timeout(HANG_GUARD, f)
+        .await
+        .unwrap_or_else(|_| panic!("{what}: still waiting after {HANG_GUARD:?}"))
+}
+
+#[tokio::test]
+async fn a_retry_after_too_large_for_a_duration_is_clamped_not_a_panic() {
+    let s = Server::start().await;
+    let retry = RetrySettings {
+        retry_after_max: Duration::from_millis(50),
+        ..fast_retries()
+    };
+    let b = backend(Api::Anthropic, &s, retry);
+    // 1e20 s overflows `Duration` (u64 seconds); each is waited as the 50 ms cap.
+    s.inject([
+        Fault::Status(429, Some(1e20)),
+        Fault::Header(503, "retry-after", "1e308".into()),
+        Fault::Header(429, "retry-after-ms", "1e30".into()),
+    ]);
+    let r = guarded(
+        "clamped waits",
+        b.complete(&request("after the flood", "n1")),
+    )
+    .await
+    .unwrap();
+    assert_eq!((r.text.as_str(), r.retries), ("echo: after the flood", 3));
+    assert_eq!(b.stats().rate_limited, 2);
+}
+
+#[tokio::test]
+async fn every_wait_counts_against_the_deadline() {
+    let s = Server::start().await;
+    let in_300_ms = || RetrySettings {
+        retry_after_max: Duration::from_secs(300),
+        deadline: Some(Instant::now() + Duration::from_millis(300)),
+        ..fast_retries()
+    };
+    let date = httpdate::fmt_http_date(std::time::SystemTime::now() + Duration::from_secs(60));
+    // A retry-after in seconds, one as an HTTP date, a long backoff, an attempt that would
+    // outlast the deadline: each ends the call at once or at the deadline, never after.
+    let cases: Vec<(Fault, RetrySettings)> = vec![
+        (Fault::Status(429, Some(30.0)), in_300_ms()),
+        (Fault::Header(503, "retry-after", date), in_300_ms()),
+        (
+            Fault::Status(500, None),
+            RetrySettings {
+                base_delay: Duration::from_secs(30),
+                max_delay: Duration::from_secs(30),
+                ..in_300_ms()
+            },
+        ),
+        (
+            Fault::Slow(Duration::from_secs(30)),
+            RetrySettings {
+                timeout: Duration::from_secs(60),
+                ..in_300_ms()
+            },
+        ),
+    ];
+    for (fault, retry) in cases {
+        let what = format!("{fault:?}");
+        let b = backend(Api::OpenAi, &s, retry);
+        s.inject([fault]);
+        let e = guarded(&what, b.complete(&request("late", "n1")))
+            .await
+            .unwrap_err();
+        assert!(matches!(e, Error::Deadline { .. }), "{what}: {e}");
+        assert!(e.to_string().contains("wall-time"), "{e}");
+        // Past the deadline no request is sent at all.
+        let n = s.seen().len();
+        tokio::time::sleep(Duration::from_millis(350)).await;
+        let e = b.complete(&request("later", "n2")).await.unwrap_err();
+        assert!(matches!(e, Error::Deadline { .. }), "{what}: {e}");
+        assert_eq!(s.seen().len(), n, "{what}");
+    }
+}
+
+#[tokio::test]
+async fn a_body_over_the_cap_is_refused_not_buffered() {
+    let s = Server::start().await;
+    let b = backend(Api::OpenAi, &s, fast_retries());
+    // Six times the cap: without one the client read all of it (a 500 MB body took 2.1 GB).
+    let bytes = 6 * backends::http::MAX_BODY_BYTES;
+    for (k, declared) in [true, false].into_iter().enumerate() {
+        s.inject([Fault::Huge { bytes, declared }]);
+        let before = s.huge_bytes_sent();
+        let e = guarded("huge body", b.complete(&request("big", "n1")))
+            .await
+            .unwrap_err();
+        let Error::Malformed { reason, .. } = &e else {
+            panic!("{e}")
+        };
+        assert!(reason.contains("capped at 8388608 bytes"), "{reason}");
+        // Not retried: the same server would send the same body again.
+        assert_eq!(s.seen().len(), k + 1);
+        // The client hung up: what was sent is the cap plus what the loopback socket buffers
+        // held (a few MB), well under the whole body; with a declared length nothing past
+        // the buffers is read at all.
+        let sent = s.huge_bytes_sent() - before;
+        assert!(
+            sent < bytes / 2,
+            "declared {declared}: {sent} of {bytes} bytes sent"
+        );
+    }
+    // A reply under the cap still goes through.
+    assert_eq!(
+        b.complete(&request("small", "n2")).await.unwrap().text,
+        "echo: small"
+    );
+}
+
+#[tokio::test]
+async fn the_key_goes_to_no_other_host_and_no_error_text_carries_it() {
+    let s = Server::start().await;
+    let other = Server::start().await;
+    // Another host name for the same machine: a redirect there leaves the configured host.
+    let elsewhere = other.url().replace("127.0.0.1", "localhost");
+    for api in [Api::Anthropic, Api::OpenAi] {
+        let b = backend(api, &s, fast_retries());
+        let path = match api {
+            Api::Anthropic => "/v1/messages",
+            Api::OpenAi => "/v1/chat/completions",
+        };
+        s.inject([Fault::Header(307, "location", format!("{elsewhere}{path}"))]);
+        let e = b.complete(&request("go", "n1")).await.unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("not followed: the key is sent only to"),
+            "{e}"
+        );
+        // Within the host a redirect is followed, key and all.
+        s.inject([Fault::Header(308, "location", format!("{}{path}", s.url()))]);
+        assert_eq!(
+            b.complete(&request("here", "n2")).await.unwrap().text,
+            "echo: here"
+        );
+        // A server that echoes the request's headers into its error body.
+        s.inject([Fault::Echo(401)]);
+        let e = b.complete(&request("who", "n3")).await.unwrap_err();
+        assert!(matches!(e, Error::Refused { status: 401, .. }), "{e}");
+        assert!(e.is_bad_input(), "{e}");
+        let text = format!("{e} {e:?}");
+        assert!(!text.contains(KEY) && text.contains("[redacted]"), "{text}");
+        s.inject(vec![Fault::Echo(500); 9]);
+        let e = b.complete(&request("who", "n4")).await.unwrap_err();
+        assert!(matches!(e, Error::Status { status: 500, .. }), "{e}");
+        let text = format!("{e} {e:?}");
+        assert!(!text.contains(KEY) && text.contains("[redacted]"), "{text}");
+    }
+    assert!(other.seen().is_empty(), "{:?}", other.seen());
 }
 
 #[tokio::test]
@@ -302,7 +460,7 @@ async fn cost_ceilings_stop_new_calls_per_search_and_per_sweep() {
 #[tokio::test]
 async fn the_example_plugin_answers_through_the_c_abi() {
     let lib = build_example_plugin();
-    let p = backends::plugin::Plugin::open(&lib).unwrap();
+    let p = backends::plugin::Plugin::open(&lib, None).unwrap();
     assert_eq!(p.model(), "example-plugin/1");
     let mut r = request("mutate it", "n1");
     r.purpose = Purpose::Propose {
@@ -336,11 +494,90 @@ async fn the_example_plugin_answers_through_the_c_abi() {
     }
     assert_eq!(p.stats().ok, 9);
     // Not a plugin: a bad-input error naming the file.
-    let e = backends::plugin::Plugin::open(std::path::Path::new("/etc/hostname"))
+    let e = backends::plugin::Plugin::open(std::path::Path::new("/etc/hostname"), None)
         .err()
         .unwrap();
     assert!(
         e.is_bad_input() && e.to_string().contains("/etc/hostname"),
         "{e}"
     );
+}
+
+/// A plugin host in a shell script, speaking the host protocol: it answers `model`, dies of a
+/// segfault on a request that says CRASH-NOW, reports a negative cost on one that says
+/// REFUND-ME, an enormous token count on one that says HUGE-TOKENS, and answers the rest
+/// (words no other part of a request holds).
+fn scripted_host() -> backends::plugin::Host {
+    let script = r#"echo '{"host":"ready"}'
+while read -r l; do
+  case "$l" in
+    *'"op":"model"'*) echo '{"model":"sh-host"}';;
+    *CRASH-NOW*) kill -SEGV $$;;
+    *REFUND-ME*) echo '{"text":"ok","cost_usd":-5.0}';;
+    *HUGE-TOKENS*) echo '{"text":"ok","input_tokens":18446744073709551615,"output_tokens":18446744073709551615}';;
+    *) echo '{"text":"ok","cost_usd":0.5}';;
+  esac
+done"#;
+    backends::plugin::Host {
+        program: "/bin/sh".into(),
+        // `sh -c SCRIPT NAME LIB`: the library's path arrives as $1, unused here.
+        args: vec!["-c".into(), script.into(), "host".into()],
+    }
+}
+
+#[tokio::test]
+async fn a_crashing_plugin_fails_one_call_and_the_next_gets_a_new_host() {
+    let host = scripted_host();
+    let p = backends::plugin::Plugin::open(std::path::Path::new("any.so"), Some(&host)).unwrap();
+    assert_eq!(p.model(), "sh-host");
+    assert_eq!(
+        p.complete(&request("hello", "n1")).await.unwrap().cost_usd,
+        0.5
+    );
+    // In this process the segfault ended the whole run; in a host it is one failed call.
+    let e = p.complete(&request("CRASH-NOW", "n2")).await.unwrap_err();
+    assert!(matches!(e, Error::Plugin { .. }), "{e}");
+    assert!(e.to_string().contains("killed by signal 11"), "{e}");
+    assert_eq!(
+        p.complete(&request("again", "n3")).await.unwrap().text,
+        "ok"
+    );
+    // A negative cost would lower the spent total under --max-cost: refused.
+    let e = p.complete(&request("REFUND-ME", "n4")).await.unwrap_err();
+    assert!(e.to_string().contains("cost_usd -5 is not a cost"), "{e}");
+    // Token totals saturate: two replies of u64::MAX tokens do not wrap to almost nothing.
+    for tag in ["n5", "n6"] {
+        p.complete(&request("HUGE-TOKENS", tag)).await.unwrap();
+    }
+    let s = p.stats();
+    assert_eq!((s.input_tokens, s.output_tokens), (u64::MAX, u64::MAX));
+    assert_eq!((s.ok, s.failed), (4, 2));
+}
+
+#[tokio::test]
+async fn a_host_that_cannot_load_the_library_is_bad_input_naming_it() {
+    let lib = std::path::Path::new("/etc/hostname");
+    // The host's own refusal (as `serve` words it), passed on.
+    let host = backends::plugin::Host {
+        program: "/bin/sh".into(),
+        args: vec![
+            "-c".into(),
+            r#"echo "{\"error\": \"cannot load $1\"}"; exit 2"#.into(),
+            "host".into(),
+        ],
+    };
+    let e = backends::plugin::Plugin::open(lib, Some(&host))
+        .err()
+        .unwrap();
+    assert!(e.is_bad_input(), "{e}");
+    assert!(e.to_string().contains("cannot load /etc/hostname"), "{e}");
+    // A host program that does not exist.
+    let none = backends::plugin::Host {
+        program: "/no/such/host".into(),
+        args: vec![],
+    };
+    let e = backends::plugin::Plugin::open(lib, Some(&none))
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("/no/such/host"), "{e}");
 }

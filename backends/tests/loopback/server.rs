@@ -6,6 +6,7 @@
 
 use std::collections::VecDeque;
 use std::net::SocketAddr;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -28,6 +29,19 @@ pub enum Fault {
     NotJson,
     /// Sends 200 with JSON in the wrong shape.
     WrongShape,
+    /// Answers with this status and one extra header line (`name: value`).
+    Header(u16, &'static str, String),
+    /// Sends a 200 body of this many bytes, in 64 KiB writes, with or without a
+    /// Content-Length (without: the body ends when the connection closes).
+    Huge {
+        /// Body bytes.
+        bytes: usize,
+        /// Whether a Content-Length says so up front.
+        declared: bool,
+    },
+    /// Answers with this status and a body that echoes the request's headers (as some
+    /// proxies and error pages do).
+    Echo(u16),
 }
 
 /// One request as the server saw it.
@@ -58,6 +72,7 @@ pub struct Server {
     faults: Arc<Mutex<VecDeque<Fault>>>,
     seen: Arc<Mutex<Vec<Seen>>>,
     answer: Answer,
+    sent: Arc<AtomicUsize>,
 }
 
 /// The reply text for the last user message (default: an echo of it).
@@ -71,11 +86,12 @@ impl Server {
         let faults: Arc<Mutex<VecDeque<Fault>>> = Arc::default();
         let seen: Arc<Mutex<Vec<Seen>>> = Arc::default();
         let answer: Answer = Arc::default();
-        let (f, s, a) = (faults.clone(), seen.clone(), answer.clone());
+        let sent: Arc<AtomicUsize> = Arc::default();
+        let (f, s, a, n) = (faults.clone(), seen.clone(), answer.clone(), sent.clone());
         tokio::spawn(async move {
             while let Ok((stream, _)) = listener.accept().await {
-                let (f, s, a) = (f.clone(), s.clone(), a.clone());
-                tokio::spawn(async move { serve(stream, f, s, a).await });
+                let (f, s, a, n) = (f.clone(), s.clone(), a.clone(), n.clone());
+                tokio::spawn(async move { serve(stream, f, s, a, n).await });
             }
         });
         Server {
@@ -83,6 +99,7 @@ impl Server {
             faults,
             seen,
             answer,
+            sent,
         }
     }
 
@@ -99,6 +116,17 @@ impl Server {
     /// Answers completions with `f(last user message)` instead of an echo.
     pub fn answer_with(&self, f: impl Fn(&str) -> String + Send + 'static) {
         *self.answer.lock().unwrap() = Some(Box::new(f));
+    }
+
+    /// Body bytes of `Fault::Huge` replies written so far (what the client took in, plus
+    /// what the socket buffers held when it hung up).
+    pub fn huge_bytes_sent(&self) -> usize {
+        self.sent.load(Ordering::SeqCst)
+    }
+
+    /// Drops the faults not yet served.
+    pub fn clear(&self) {
+        self.faults.lock().unwrap().clear();
     }
 
     /// Requests seen so far.
@@ -189,11 +217,17 @@ async fn serve(
     faults: Arc<Mutex<VecDeque<Fault>>>,
     seen: Arc<Mutex<Vec<Seen>>>,
     answer: Answer,
+    sent: Arc<AtomicUsize>,
 ) {
     let Some((path, headers, body)) = read_request(&mut stream).await else {
         return;
     };
     let body: Value = serde_json::from_slice(&body).unwrap_or(Value::Null);
+    let echo = headers
+        .iter()
+        .map(|(k, v)| format!("{k}: {v}"))
+        .collect::<Vec<_>>()
+        .join("\n");
     seen.lock().unwrap().push(Seen {
         path: path.clone(),
         headers,
@@ -238,6 +272,42 @@ async fn serve(
         Fault::WrongShape => {
             let b = br#"{"unexpected": true}"#.to_vec();
             send(200, String::new(), b.clone(), b.len())
+        }
+        Fault::Header(code, name, value) => {
+            let b = br#"{"type":"error","error":{"type":"x","message":"see the header"}}"#.to_vec();
+            send(code, format!("{name}: {value}\r\n"), b.clone(), b.len())
+        }
+        Fault::Echo(code) => {
+            let b = serde_json::to_vec(
+                &json!({"error": {"message": format!("rejected request:\n{echo}")}}),
+            )
+            .unwrap();
+            send(code, String::new(), b.clone(), b.len())
+        }
+        Fault::Huge { bytes, declared } => {
+            let length = if declared {
+                format!("content-length: {bytes}\r\n")
+            } else {
+                String::new()
+            };
+            let head = format!(
+                "HTTP/1.1 200 OK\r\ncontent-type: application/json\r\n{length}connection: close\r\n\r\n"
+            );
+            if stream.write_all(head.as_bytes()).await.is_err() {
+                return;
+            }
+            let chunk = vec![b' '; 64 << 10];
+            let mut left = bytes;
+            while left > 0 {
+                let n = left.min(chunk.len());
+                if stream.write_all(&chunk[..n]).await.is_err() {
+                    break;
+                }
+                sent.fetch_add(n, Ordering::SeqCst);
+                left -= n;
+            }
+            let _ = stream.shutdown().await;
+            return;
         }
     };
     let _ = stream.write_all(&out).await;
