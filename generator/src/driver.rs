@@ -76,10 +76,18 @@ impl Paths {
     }
 }
 
-/// Opens the backend with the search's cost ceiling (less what a resumed tree already spent).
-fn backend(o: &SearchOptions, spent: f64) -> Result<Arc<dyn Backend>, DriverError> {
+/// Opens the backend with the search's cost ceiling and wall-time deadline (less what a
+/// resumed tree already spent of each).
+fn backend(o: &SearchOptions, spent: f64, elapsed_s: f64) -> Result<Arc<dyn Backend>, DriverError> {
     let spec = Spec::parse(&o.backend).map_err(|e| DriverError::BadInput(e.to_string()))?;
-    let inner = backends::open(&spec, &o.backend_options).map_err(|e| {
+    let mut options = o.backend_options.clone();
+    // A wall time too long for an `Instant` is no deadline at all.
+    options.retry.deadline = o
+        .budget
+        .wall_s
+        .and_then(|w| std::time::Duration::try_from_secs_f64((w - elapsed_s).max(0.0)).ok())
+        .and_then(|left| std::time::Instant::now().checked_add(left));
+    let inner = backends::open(&spec, &options).map_err(|e| {
         if e.is_bad_input() {
             DriverError::BadInput(e.to_string())
         } else {
@@ -125,7 +133,8 @@ pub fn run(task: &Task, o: &SearchOptions) -> Result<(State, Summary), DriverErr
     let spent = resumed
         .as_ref()
         .map_or(0.0, |s| s.tree.nodes.iter().map(|n| n.cost_usd).sum());
-    let backend = backend(o, spent)?;
+    let elapsed_s = resumed.as_ref().map_or(0.0, |s| s.elapsed_s);
+    let backend = backend(o, spent, elapsed_s)?;
     if let (Some(s), Some(p)) = (&resumed, &paths) {
         checkpoint::check_resumable(
             &p.state,

@@ -149,6 +149,12 @@ enum Command {
     /// Internal: evaluate one plan program from stdin (the sandbox worker).
     #[command(name = "__plan-worker", hide = true)]
     PlanWorker,
+    /// Internal: load a plugin backend and answer its calls from stdin (the plugin host).
+    #[command(name = "__plugin-host", hide = true)]
+    PluginHost {
+        /// The plugin library.
+        lib: PathBuf,
+    },
 }
 
 #[derive(Subcommand)]
@@ -310,6 +316,13 @@ fn backend_options(
         embed_model: embed_model.clone(),
         record_backend: record_backend.clone(),
         library: Some(lib.clone()),
+        // A crashing plugin then costs one call, not the run.
+        plugin_host: std::env::current_exe()
+            .ok()
+            .map(|program| backends::plugin::Host {
+                program,
+                args: vec!["__plugin-host".into()],
+            }),
         ..backends::Options::default()
     }
     .with_env_keys()
@@ -353,8 +366,12 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
-    if let Command::PlanWorker = cli.command {
-        return ExitCode::from(serve() as u8);
+    match &cli.command {
+        Command::PlanWorker => return ExitCode::from(serve() as u8),
+        Command::PluginHost { lib } => {
+            return ExitCode::from(backends::plugin::serve(lib) as u8);
+        }
+        _ => {}
     }
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
@@ -462,7 +479,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Robot {
             command: RobotCommand::Fk { q, robot, json },
         } => cmd_robot_fk(&q, robot.as_deref(), json),
-        Command::PlanWorker => unreachable!("handled before the library loads"),
+        Command::PlanWorker | Command::PluginHost { .. } => {
+            unreachable!("handled before the library loads")
+        }
     }
 }
 

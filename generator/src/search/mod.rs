@@ -252,8 +252,8 @@ struct Draw {
 /// How one proposal ended.
 enum Slot {
     Node(Box<Node>),
-    /// The cost ceiling was reached.
-    Stop,
+    /// A budget the backend enforces (cost, wall time) is spent.
+    Stop(Stop),
     /// The backend cannot go on.
     Fatal(BackendError),
 }
@@ -270,9 +270,10 @@ struct Spent {
 
 impl Spent {
     fn add(&mut self, r: &backends::Response) {
-        self.calls += 1;
-        self.input_tokens += r.usage.input_tokens;
-        self.output_tokens += r.usage.output_tokens;
+        // Counts come from servers and plugins: saturate rather than overflow.
+        self.calls = self.calls.saturating_add(1);
+        self.input_tokens = self.input_tokens.saturating_add(r.usage.input_tokens);
+        self.output_tokens = self.output_tokens.saturating_add(r.usage.output_tokens);
         self.cost_usd += r.cost_usd;
         self.llm_s += r.latency_s;
     }
@@ -301,8 +302,8 @@ impl Run {
 
 /// A backend failure that ends the proposal (and the search).
 enum Halt {
-    /// The cost ceiling is reached.
-    Stop,
+    /// A budget the backend enforces (cost, wall time) is spent.
+    Stop(Stop),
     /// The backend cannot serve this search.
     Fatal(BackendError),
 }
@@ -310,7 +311,7 @@ enum Halt {
 impl From<Halt> for Slot {
     fn from(h: Halt) -> Slot {
         match h {
-            Halt::Stop => Slot::Stop,
+            Halt::Stop(s) => Slot::Stop(s),
             Halt::Fatal(e) => Slot::Fatal(e),
         }
     }
@@ -323,12 +324,24 @@ enum CallError {
     Soft(String),
 }
 
+impl Halt {
+    /// Whether `e` ends the search (a spent budget, or a backend that cannot serve it);
+    /// `Err(e)` when the proposal may go on.
+    fn of(e: BackendError) -> Result<Halt, BackendError> {
+        match e {
+            BackendError::CostCeiling { .. } => Ok(Halt::Stop(Stop::Cost)),
+            BackendError::Deadline { .. } => Ok(Halt::Stop(Stop::WallTime)),
+            e if e.is_bad_input() => Ok(Halt::Fatal(e)),
+            e => Err(e),
+        }
+    }
+}
+
 impl From<BackendError> for CallError {
     fn from(e: BackendError) -> Self {
-        match e {
-            BackendError::CostCeiling { .. } => CallError::Halt(Halt::Stop),
-            e if e.is_bad_input() => CallError::Halt(Halt::Fatal(e)),
-            e => CallError::Soft(e.to_string()),
+        match Halt::of(e) {
+            Ok(h) => CallError::Halt(h),
+            Err(e) => CallError::Soft(e.to_string()),
         }
     }
 }
@@ -435,18 +448,19 @@ impl Search {
                 save(state).map_err(SearchError::Checkpoint)?;
                 return Err(e);
             }
-            let mut stopped = false;
+            let mut stopped = None;
             let before = state.tree.evaluated();
             for s in slots {
                 match s {
-                    Slot::Node(mut node) if !stopped => {
+                    Slot::Node(mut node) if stopped.is_none() => {
                         node.clock.created_s = elapsed(&started);
                         state
                             .tree
                             .insert(*node, &self.settings.migration, self.settings.seed);
                         progress(&state.tree);
                     }
-                    _ => stopped = true,
+                    Slot::Stop(why) => stopped = stopped.or(Some(why)),
+                    Slot::Node(_) | Slot::Fatal(_) => {}
                 }
             }
             state.tree.batches += 1;
@@ -456,10 +470,10 @@ impl Search {
                 state.tree.stale_batches + 1
             };
             state.elapsed_s = elapsed(&started);
-            if stopped {
-                state.stop = Some(Stop::Cost);
+            if let Some(why) = stopped {
+                state.stop = Some(why);
                 save(state).map_err(SearchError::Checkpoint)?;
-                return Ok(Stop::Cost);
+                return Ok(why);
             }
             save(state).map_err(SearchError::Checkpoint)?;
         };
@@ -669,12 +683,12 @@ impl Run {
             Embeddings::Builtin => novelty::text_embedding(block),
             Embeddings::Backend => match self.search.backend.embed(&[block.to_string()]).await {
                 Ok(mut v) if v.len() == 1 => v.swap_remove(0),
-                Err(e) if e.is_bad_input() => return Err(Halt::Fatal(e)),
-                Err(BackendError::CostCeiling { .. }) => return Err(Halt::Stop),
                 other => {
-                    let why = other
-                        .err()
-                        .map_or_else(|| "wrong count".to_string(), |e| e.to_string());
+                    let why = match other.err().map(Halt::of) {
+                        Some(Ok(h)) => return Err(h),
+                        Some(Err(e)) => e.to_string(),
+                        None => "wrong count".to_string(),
+                    };
                     notes.push(format!("no embedding ({why}): novelty not checked"));
                     return Ok((vec![], None));
                 }

@@ -76,7 +76,9 @@ pub fn summary(state: &State) -> Summary {
     let feasible = children.iter().filter(|n| n.feasible).count();
     let best = state.tree.best();
     let first_valid = children.iter().find(|n| n.valid);
-    let sum = |f: &dyn Fn(&super::tree::Node) -> u64| nodes.iter().map(f).sum::<u64>();
+    // Token counts come from servers and plugins: totals saturate rather than overflow.
+    let sum =
+        |f: &dyn Fn(&super::tree::Node) -> u64| nodes.iter().map(f).fold(0u64, u64::saturating_add);
     let input_tokens = sum(&|n| n.input_tokens);
     let output_tokens = sum(&|n| n.output_tokens);
     Summary {
@@ -102,7 +104,7 @@ pub fn summary(state: &State) -> Summary {
             .map(|n| n.clock.created_s),
         failed_proposals: children.iter().filter(|n| n.program.is_empty()).count(),
         llm_calls: sum(&|n| n.calls as u64),
-        tokens: input_tokens + output_tokens,
+        tokens: input_tokens.saturating_add(output_tokens),
         input_tokens,
         output_tokens,
         cost_usd: nodes.iter().map(|n| n.cost_usd).sum(),
