@@ -17,6 +17,26 @@ const REPLACE: &str = ">>>>>>> REPLACE";
 /// bounds what the tree stores).
 pub const MAX_PROGRAM_BYTES: usize = 64 << 10;
 
+/// Most patches read from one reply: each is a search of the whole program, and a reply of a
+/// few MB could hold a hundred thousand; an edit that needs more is a whole rewrite.
+pub const MAX_PATCHES: usize = 64;
+
+/// Most places a patch's SEARCH lines are looked for (and listed) when they are ambiguous.
+const MAX_HITS: usize = 10;
+
+/// Characters of a reply's line quoted back in an error (the error goes into the next prompt
+/// and the node's notes).
+const QUOTE_CHARS: usize = 60;
+
+/// `s` cut to [`QUOTE_CHARS`] characters, marked when cut.
+fn quote(s: &str) -> String {
+    let mut q: String = s.chars().take(QUOTE_CHARS).collect();
+    if q.len() < s.len() {
+        q.push('…');
+    }
+    q
+}
+
 /// The lines of `src` (0-based, end exclusive) strictly between the markers; all lines when
 /// the markers are missing or out of order.
 pub fn block_lines(lines: &[&str]) -> Range<usize> {
@@ -60,6 +80,11 @@ pub fn parse_patches(reply: &str) -> Result<Vec<Patch>, String> {
             continue;
         }
         let n = out.len() + 1;
+        if n > MAX_PATCHES {
+            return Err(format!(
+                "the reply has more than {MAX_PATCHES} patches: give the whole program in one ```python block instead"
+            ));
+        }
         let mut search = Vec::new();
         let mut found_divider = false;
         for l in lines.by_ref() {
@@ -101,25 +126,58 @@ pub fn parse_patches(reply: &str) -> Result<Vec<Patch>, String> {
     Ok(out)
 }
 
-/// Where `needle` occurs in `hay` as whole lines: exact matches, else matches that ignore
-/// trailing whitespace, else matches that ignore indentation too (LLMs re-indent quotes).
+/// Where `needle` occurs in `hay` as whole lines (at most [`MAX_HITS`] + 1 places): exact
+/// matches, else matches that ignore trailing whitespace, else matches that ignore indentation
+/// too (LLMs re-indent quotes). Windows are compared by a rolling hash of their lines' hashes
+/// first, so that a repetitive program and a long near-miss quote cost linear time, not
+/// lines × lines.
 fn find_lines(hay: &[String], needle: &[String]) -> Vec<usize> {
-    fn exact(a: &str, b: &str) -> bool {
-        a == b
+    fn exact(a: &str) -> &str {
+        a
     }
-    fn trailing(a: &str, b: &str) -> bool {
-        a.trim_end() == b.trim_end()
+    fn trailing(a: &str) -> &str {
+        a.trim_end()
     }
-    fn indented(a: &str, b: &str) -> bool {
-        a.trim() == b.trim()
+    fn indented(a: &str) -> &str {
+        a.trim()
     }
-    if needle.len() > hay.len() {
+    let m = needle.len();
+    if m == 0 || m > hay.len() {
         return vec![];
     }
-    for eq in [exact, trailing, indented] {
-        let hits: Vec<usize> = (0..=hay.len() - needle.len())
-            .filter(|&i| needle.iter().zip(&hay[i..]).all(|(a, b)| eq(a, b)))
-            .collect();
+    // Any odd multiplier spreads the line hashes; wrapping arithmetic is the modulus 2^64.
+    const BASE: u64 = 0x9e37_79b9_7f4a_7c15;
+    for norm in [exact, trailing, indented] {
+        let line = |l: &str| scenes::variation::fnv1a(norm(l).as_bytes());
+        let h: Vec<u64> = hay.iter().map(|l| line(l)).collect();
+        let target = needle
+            .iter()
+            .fold(0u64, |a, l| a.wrapping_mul(BASE).wrapping_add(line(l)));
+        // BASE^(m-1): the weight of the line that leaves the window.
+        let top = (1..m).fold(1u64, |a, _| a.wrapping_mul(BASE));
+        let mut w = h[..m]
+            .iter()
+            .fold(0u64, |a, &x| a.wrapping_mul(BASE).wrapping_add(x));
+        let mut hits = Vec::new();
+        for i in 0..=hay.len() - m {
+            if i > 0 {
+                w = w
+                    .wrapping_sub(h[i - 1].wrapping_mul(top))
+                    .wrapping_mul(BASE)
+                    .wrapping_add(h[i + m - 1]);
+            }
+            if w == target
+                && needle
+                    .iter()
+                    .zip(&hay[i..])
+                    .all(|(a, b)| norm(a) == norm(b))
+            {
+                hits.push(i);
+                if hits.len() > MAX_HITS {
+                    break;
+                }
+            }
+        }
         if !hits.is_empty() {
             return hits;
         }
@@ -132,12 +190,12 @@ fn find_lines(hay: &[String], needle: &[String]) -> Vec<usize> {
 pub fn apply_patches(parent: &str, patches: &[Patch]) -> Result<String, String> {
     let orig: Vec<&str> = parent.lines().collect();
     let r = block_lines(&orig);
-    let head: Vec<String> = orig[..r.start].iter().map(|s| s.to_string()).collect();
-    let tail: Vec<String> = orig[r.end..].iter().map(|s| s.to_string()).collect();
+    // The fixed lines, when the parent marks its block (otherwise every line may change).
+    let (head, tail) = (&orig[..r.start], &orig[r.end..]);
     let mut lines: Vec<String> = orig.iter().map(|s| s.to_string()).collect();
     for (i, p) in patches.iter().enumerate() {
         let n = i + 1;
-        let first = p.search.first().map(|s| s.trim()).unwrap_or("");
+        let first = quote(p.search.first().map(|s| s.trim()).unwrap_or(""));
         let hits = find_lines(&lines, &p.search);
         let at = match hits.as_slice() {
             [] => {
@@ -147,10 +205,15 @@ pub fn apply_patches(parent: &str, patches: &[Patch]) -> Result<String, String> 
             }
             [one] => *one,
             many => {
+                let count = if many.len() > MAX_HITS {
+                    format!("more than {MAX_HITS}")
+                } else {
+                    many.len().to_string()
+                };
                 return Err(format!(
-                    "patch {n}: its SEARCH lines (starting '{first}') match {} places (lines {}); quote more lines so that they match one",
-                    many.len(),
+                    "patch {n}: its SEARCH lines (starting '{first}') match {count} places (lines {}); quote more lines so that they match one",
                     many.iter()
+                        .take(MAX_HITS)
                         .map(|h| (h + 1).to_string())
                         .collect::<Vec<_>>()
                         .join(", ")
@@ -158,9 +221,20 @@ pub fn apply_patches(parent: &str, patches: &[Patch]) -> Result<String, String> 
             }
         };
         lines.splice(at..at + p.search.len(), p.replace.iter().cloned());
-        let ok = lines.len() >= head.len() + tail.len()
-            && lines[..head.len()] == head[..]
-            && lines[lines.len() - tail.len()..] == tail[..];
+        // Checked after every patch, so that the next one searches a program of bounded size.
+        let bytes: usize = lines.iter().map(|l| l.len() + 1).sum();
+        if bytes > MAX_PROGRAM_BYTES {
+            return Err(format!(
+                "patch {n} makes the program {bytes} bytes; the limit is {MAX_PROGRAM_BYTES}"
+            ));
+        }
+        // The fixed lines as the child's own markers delimit them: comparing only the first
+        // and last lines let a patch slip lines between the END marker and the tail.
+        let ok = r.start == 0 || {
+            let now: Vec<&str> = lines.iter().map(String::as_str).collect();
+            let b = block_lines(&now);
+            now[..b.start] == *head && now[b.end..] == *tail
+        };
         if !ok {
             return Err(format!(
                 "patch {n} (SEARCH starting '{first}') changes lines outside the {START} / {END} markers; only the lines between them may change"
@@ -305,10 +379,15 @@ pub fn child(parent: &str, reply: &str) -> Result<Child, String> {
 }
 
 #[cfg(test)]
+mod fuzz;
+
+#[cfg(test)]
 mod tests {
     use super::*;
 
-    const PARENT: &str = "plan = {ch: list(seq) for ch, seq in get_initial_mode().items()}
+    /// A parent program with its evolve block.
+    pub(super) const PARENT: &str =
+        "plan = {ch: list(seq) for ch, seq in get_initial_mode().items()}
 # EVOLVE-BLOCK-START
 walk(plan, 1)
 append_mode(plan, left_ee=(15, 1), right_ee=(17, 1))
@@ -444,33 +523,5 @@ return plan
         assert!(c.how.contains("fixed lines"), "{}", c.how);
         assert_eq!(evolve_block(&c.program), "walk(plan, 7)\n");
         assert_eq!(evolve_block("walk(plan, 1)\n"), "walk(plan, 1)\n");
-    }
-
-    #[test]
-    fn hostile_text_never_panics() {
-        let mut seed = 1u64;
-        let pieces = [
-            SEARCH,
-            DIVIDER,
-            REPLACE,
-            "```",
-            "```python",
-            "walk(plan, 1)",
-            "",
-            "# EVOLVE-BLOCK-END",
-            "é\u{0}",
-        ];
-        for _ in 0..3000 {
-            let mut s = String::new();
-            for _ in 0..(seed % 9) {
-                seed = seed
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                s.push_str(pieces[(seed >> 33) as usize % pieces.len()]);
-                s.push('\n');
-            }
-            let _ = child(PARENT, &s);
-            let _ = child("", &s);
-        }
     }
 }
