@@ -70,6 +70,17 @@ const TOP_KEYS: &[&str] = &[
 const ROBOT_KEYS: &[&str] = &["base_xyz", "base_yaw"];
 const OBJECT_KEYS: &[&str] = &["name", "kind", "motion", "xyz", "size", "mass"];
 
+/// Most objects a scene may have. The prompt's ID table lists every face of every object (6
+/// per box: 768 lines at the cap, about 25k tokens, as much as a model is useful with), and
+/// every mode of a plan carries a channel per movable object.
+pub const MAX_OBJECTS: usize = 128;
+
+/// Most goals a scene may have: each is a task of the library.
+pub const MAX_GOALS: usize = 64;
+
+/// Largest scene file read, bytes: a scene at [`MAX_OBJECTS`] is about 20 KB of TOML.
+pub const MAX_SCENE_FILE_BYTES: u64 = 1 << 20;
+
 /// Mass of a movable object whose scene file gives none, kg.
 pub const DEFAULT_MASS: f64 = 2.0;
 const GOAL_KEYS: &[&str] = &["name", "text", "final", "continuous"];
@@ -180,6 +191,18 @@ pub fn is_identifier(s: &str) -> bool {
 /// Parses and validates a scene file. `file` names it in errors.
 pub fn parse_scene(file: &str, text: &str) -> Result<Scene, SceneError> {
     let cx = Ctx { file };
+    // Editors on Windows save UTF-8 with a byte-order mark, which TOML does not allow.
+    let text = crate::program::without_bom(text);
+    if text.len() as u64 > MAX_SCENE_FILE_BYTES {
+        return Err(cx.err(
+            "",
+            None,
+            format!(
+                "{} bytes; a scene file may hold at most {MAX_SCENE_FILE_BYTES}",
+                text.len()
+            ),
+        ));
+    }
     let root: Table = text.parse().map_err(|e: toml::de::Error| {
         cx.err("", None, format!("not valid TOML: {}", e.message()))
     })?;
@@ -197,6 +220,16 @@ pub fn parse_scene(file: &str, text: &str) -> Result<Scene, SceneError> {
     let obj_values = get(&cx, "", &root, "object")?
         .as_array()
         .ok_or_else(|| cx.err("", Some("object"), "expected an array of [[object]] tables"))?;
+    if obj_values.len() > MAX_OBJECTS {
+        return Err(cx.err(
+            "",
+            Some("object"),
+            format!(
+                "{} objects; a scene may have at most {MAX_OBJECTS}",
+                obj_values.len()
+            ),
+        ));
+    }
     let mut objects = Vec::with_capacity(obj_values.len());
     let mut next_env = 1u32;
     for (i, ov) in obj_values.iter().enumerate() {
@@ -335,6 +368,16 @@ pub fn parse_scene(file: &str, text: &str) -> Result<Scene, SceneError> {
     let goal_values = get(&cx, "", &root, "goal")?
         .as_array()
         .ok_or_else(|| cx.err("", Some("goal"), "expected an array of [[goal]] tables"))?;
+    if goal_values.len() > MAX_GOALS {
+        return Err(cx.err(
+            "",
+            Some("goal"),
+            format!(
+                "{} goals; a scene may have at most {MAX_GOALS}",
+                goal_values.len()
+            ),
+        ));
+    }
     for (i, gv) in goal_values.iter().enumerate() {
         let g = parse_goal(&cx, &scene, i, gv)?;
         if scene.goals.iter().any(|x| x.name == g.name) {

@@ -4,7 +4,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::path::Path;
 
-use crate::load::{SceneError, parse_scene};
+use crate::load::{MAX_SCENE_FILE_BYTES, SceneError, parse_scene};
 use crate::scene::{Goal, Scene};
 use crate::variation::{Variation, apply};
 
@@ -115,6 +115,31 @@ pub const BUILTIN_SCENES: [(&str, &str); 8] = [
     ),
 ];
 
+/// The text of a scene file, refused past [`MAX_SCENE_FILE_BYTES`] without reading it all.
+fn read_scene_file(f: &Path) -> Result<String, LibraryError> {
+    use std::io::Read;
+    let io = |message: String| LibraryError::Io {
+        path: f.display().to_string(),
+        message,
+    };
+    let file = std::fs::File::open(f).map_err(|e| io(e.to_string()))?;
+    let mut bytes = Vec::new();
+    file.take(MAX_SCENE_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| io(e.to_string()))?;
+    if bytes.len() as u64 > MAX_SCENE_FILE_BYTES {
+        return Err(io(format!(
+            "larger than {MAX_SCENE_FILE_BYTES} bytes, the most a scene file may hold"
+        )));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        io(format!(
+            "not UTF-8 text (invalid byte at offset {})",
+            e.utf8_error().valid_up_to()
+        ))
+    })
+}
+
 /// All known scenes by name.
 #[derive(Debug, Clone, Default)]
 pub struct SceneLibrary {
@@ -148,10 +173,7 @@ impl SceneLibrary {
                 .collect();
             files.sort();
             for f in files {
-                let text = std::fs::read_to_string(&f).map_err(|e| LibraryError::Io {
-                    path: f.display().to_string(),
-                    message: e.to_string(),
-                })?;
+                let text = read_scene_file(&f)?;
                 lib.insert(parse_scene(&f.display().to_string(), &text)?);
             }
         }

@@ -6,6 +6,10 @@ use scenes::program::{ErrorKind, Limits, evaluate};
 use scenes::scene::support_of;
 use scenes::{SceneLibrary, Task, TaskId, parse_scene, rules};
 
+// In a folder of its own, so that Cargo does not build it as a second test binary.
+#[path = "hostile/mod.rs"]
+mod hostile;
+
 fn lib() -> SceneLibrary {
     SceneLibrary::builtin().expect("the builtin scenes load")
 }
@@ -410,9 +414,8 @@ fn static_rules_report_mode_and_channel() {
     );
 }
 
-#[test]
-fn programs_run_as_a_body_or_a_module_and_walk_alternates_feet() {
-    let t = task(PPP2);
+/// A program of two steps, as a body and as the module that wraps it.
+fn walk_two() -> (&'static str, String) {
     let body = "plan = {ch: list(seq) for ch, seq in get_initial_mode().items()}\nwalk(plan, 2)\nreturn plan\n";
     let module = format!(
         "def generate_contact_plan(scene):\n{}",
@@ -420,6 +423,13 @@ fn programs_run_as_a_body_or_a_module_and_walk_alternates_feet() {
             .map(|l| format!("    {l}\n"))
             .collect::<String>()
     );
+    (body, module)
+}
+
+#[test]
+fn programs_run_as_a_body_or_a_module_and_walk_alternates_feet() {
+    let t = task(PPP2);
+    let (body, module) = walk_two();
     let (a, _) = evaluate(&t.scene, body, &Limits::default()).unwrap();
     let (b, _) = evaluate(&t.scene, &module, &Limits::default()).unwrap();
     assert_eq!(a.modes, b.modes);

@@ -314,6 +314,13 @@ pub(crate) fn plan_from_value(
                 seq.get_type()
             )));
         };
+        if items.len() > ctx.limits.max_helper_modes {
+            return Err(output_error(format!(
+                "plan['{}'] has {} modes; a plan may have at most 400",
+                ch.name,
+                items.len()
+            )));
+        }
         let mut col = Vec::with_capacity(items.len());
         for (m, x) in items.iter().enumerate() {
             col.push(

@@ -38,8 +38,16 @@ enum Reply {
     Error(ProgramError),
 }
 
-/// Extra wall time the parent allows for starting the worker and reading the reply.
+/// Extra wall time the parent allows past the program's budget, for reading the reply.
 const STARTUP_GRACE: Duration = Duration::from_millis(250);
+/// Longest the worker may take to start and read its request, before the program's clock
+/// starts: set-up is not the program's work, but a worker that never gets ready is stopped.
+const SETUP_LIMIT: Duration = Duration::from_secs(20);
+/// What the worker writes once set up (JSON whitespace, so the reply still parses).
+const READY: u8 = b'\n';
+/// Longest worker reply read: a plan of `max_helper_modes` modes over a scene's channels fits
+/// many times over, and a worker that writes more is not waited on.
+const MAX_REPLY_BYTES: usize = 32 << 20;
 /// Stack of the evaluation thread: the parser and evaluator recurse with nesting.
 const EVAL_STACK_BYTES: usize = 64 << 20;
 
@@ -59,6 +67,7 @@ pub fn evaluate_isolated(
     source: &str,
     limits: &Limits,
 ) -> Result<(ContactPlan, RunInfo), ProgramError> {
+    let source = super::without_bom(source);
     // Cheap rejections need no process.
     precheck(source, limits)?;
     let request = serde_json::to_vec(&Request {
@@ -90,10 +99,18 @@ pub fn evaluate_isolated(
         }
     });
     let mut out = child.stdout.take();
+    let ready = std::sync::Arc::new(std::sync::OnceLock::new());
+    let ready_w = ready.clone();
     let reader = std::thread::spawn(move || {
         let mut buf = Vec::new();
         if let Some(o) = out.as_mut() {
-            let _ = o.read_to_end(&mut buf);
+            let mut first = [0u8; 1];
+            if matches!(o.read(&mut first), Ok(1)) {
+                let _ = ready_w.set(Instant::now());
+                buf.push(first[0]);
+            }
+            // One byte past the cap tells an over-long reply from one that fits.
+            let _ = o.take(MAX_REPLY_BYTES as u64 + 1).read_to_end(&mut buf);
         }
         buf
     });
@@ -106,11 +123,17 @@ pub fn evaluate_isolated(
         buf
     });
 
-    let deadline = started + limits.wall + STARTUP_GRACE;
+    let mut never_ready = false;
     let status = loop {
+        // The program's clock starts when the worker says it is set up.
+        let deadline = match ready.get() {
+            Some(t) => *t + limits.wall + STARTUP_GRACE,
+            None => started + SETUP_LIMIT,
+        };
         match child.try_wait() {
             Ok(Some(st)) => break Some(st),
             Ok(None) if Instant::now() >= deadline => {
+                never_ready = ready.get().is_none();
                 let _ = child.kill();
                 let _ = child.wait();
                 break None;
@@ -122,6 +145,12 @@ pub fn evaluate_isolated(
     let _ = writer.join();
     let stdout = reader.join().unwrap_or_default();
     let stderr = String::from_utf8_lossy(&err_reader.join().unwrap_or_default()).to_string();
+    if never_ready {
+        return Err(internal(format!(
+            "the plan worker did not get ready within {} s",
+            SETUP_LIMIT.as_secs()
+        )));
+    }
     let Some(status) = status else {
         return Err(ProgramError {
             kind: ErrorKind::Budget,
@@ -133,10 +162,16 @@ pub fn evaluate_isolated(
             ),
         });
     };
+    if stdout.len() > MAX_REPLY_BYTES {
+        return Err(internal(format!(
+            "the plan worker's reply is longer than {} MiB",
+            MAX_REPLY_BYTES >> 20
+        )));
+    }
     if status.success() {
         return match serde_json::from_slice::<Reply>(&stdout) {
             Ok(Reply::Plan(p, info)) => Ok((p, info)),
-            Ok(Reply::Error(e)) => Err(e),
+            Ok(Reply::Error(e)) => Err(e.capped()),
             Err(e) => Err(internal(format!(
                 "unreadable reply from the plan worker: {e}"
             ))),
@@ -190,6 +225,13 @@ pub fn serve() -> i32 {
     };
     drop(input);
     cap_address_space(req.limits.worker_memory_bytes);
+    // Set up: from here on the time is the program's.
+    {
+        let mut so = std::io::stdout().lock();
+        if so.write_all(&[READY]).and_then(|_| so.flush()).is_err() {
+            return 3;
+        }
+    }
     let req_limits = req.limits;
     let handle = std::thread::Builder::new()
         .name("plan-eval".into())
@@ -204,12 +246,14 @@ pub fn serve() -> i32 {
                 .cloned()
                 .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
                 .unwrap_or_default();
-            // Allocation failures under the memory cap surface as panics in some builtins.
+            // Allocation failures under the memory cap surface as panics in some builtins,
+            // and Starlark refuses a single value past 4 GiB with one.
             if [
                 "capacity overflow",
                 "memory allocation",
                 "allocation failed",
                 "out of memory",
+                "AlignedSize must not exceed",
             ]
             .iter()
             .any(|m| msg.contains(m))

@@ -13,6 +13,7 @@ pub mod isolate;
 mod precheck;
 mod recursion;
 
+use std::borrow::Cow;
 use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
@@ -115,6 +116,44 @@ impl std::fmt::Display for ProgramError {
     }
 }
 
+/// Longest message a program's error carries, bytes: a program controls the text of its
+/// failures (`fail("E" * 30000000)`), and that text becomes feedback, checkpoints and prompts.
+pub const MAX_MESSAGE_BYTES: usize = 2048;
+
+/// `text` cut to at most `max` bytes (at a character boundary), ending with a mark that says
+/// how much was cut; text within `max` comes back as it is.
+pub fn truncated(text: &str, max: usize) -> Cow<'_, str> {
+    if text.len() <= max {
+        return Cow::Borrowed(text);
+    }
+    // The mark's length depends on the count it names; 40 bytes bound it for any usize.
+    let keep = max.saturating_sub(40);
+    let mut cut = keep;
+    while !text.is_char_boundary(cut) {
+        cut -= 1;
+    }
+    let mark = format!(" [... {} more bytes cut]", text.len() - cut);
+    if cut + mark.len() > max {
+        // Too small a cap for the mark: the text alone, cut.
+        let mut cut = max;
+        while !text.is_char_boundary(cut) {
+            cut -= 1;
+        }
+        return Cow::Owned(text[..cut].to_string());
+    }
+    Cow::Owned(format!("{}{mark}", &text[..cut]))
+}
+
+impl ProgramError {
+    /// The error with its message cut to [`MAX_MESSAGE_BYTES`].
+    pub fn capped(mut self) -> Self {
+        if let Cow::Owned(m) = truncated(&self.message, MAX_MESSAGE_BYTES) {
+            self.message = m;
+        }
+        self
+    }
+}
+
 /// The Starlark dialect of plan programs: the standard one, plus top-level statements,
 /// keyword-only arguments and type annotations (parsed, not checked), which LLMs write.
 pub fn dialect() -> Dialect {
@@ -125,6 +164,12 @@ pub fn dialect() -> Dialect {
         enable_types: DialectTypes::ParseOnly,
         ..Dialect::Standard
     }
+}
+
+/// `text` without a leading UTF-8 byte-order mark (editors on Windows write one; neither
+/// Starlark nor TOML accepts it).
+pub fn without_bom(text: &str) -> &str {
+    text.strip_prefix('\u{feff}').unwrap_or(text)
 }
 
 /// Name of the function a plan program defines.
@@ -213,7 +258,16 @@ pub fn evaluate(
     src: &str,
     limits: &Limits,
 ) -> Result<(ContactPlan, RunInfo), ProgramError> {
+    evaluate_uncapped(scene, src, limits).map_err(ProgramError::capped)
+}
+
+fn evaluate_uncapped(
+    scene: &Scene,
+    src: &str,
+    limits: &Limits,
+) -> Result<(ContactPlan, RunInfo), ProgramError> {
     let t0 = Instant::now();
+    let src = without_bom(src);
     precheck(src, limits)?;
     let prepared = prepare(src);
     let off = prepared.line_offset;
@@ -222,8 +276,11 @@ pub fn evaluate(
     recursion::reject_recursion(&ast, off)?;
     let globals = globals();
     let ctx = api::Ctx::new(scene, limits);
-    let deadline = t0 + limits.wall;
     let (plan, steps) = Module::with_temp_heap(|module| {
+        // On the frozen heap, the scene is read-only to the program. Building it is set-up,
+        // not the program's work: the program's clock starts after it.
+        let sv = convert::frozen_scene(module.frozen_heap(), scene).to_value();
+        let deadline = Instant::now() + limits.wall;
         let mut eval = Evaluator::new(&module);
         eval.extra = Some(&ctx);
         eval.set_print_handler(&DiscardPrint);
@@ -253,8 +310,6 @@ pub fn evaluate(
             column: None,
             message: format!("the program does not define {ENTRY}(scene); write only its body, or a module that defines it"),
         })?;
-        // On the frozen heap, the scene is read-only to the program.
-        let sv = convert::frozen_scene(module.frozen_heap(), scene).to_value();
         let out = match eval.eval_function(f, &[sv], &[]) {
             Ok(v) => v,
             Err(e) => {
