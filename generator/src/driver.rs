@@ -99,6 +99,17 @@ fn backend(o: &SearchOptions, spent: f64) -> Result<Arc<dyn Backend>, DriverErro
 pub fn run(task: &Task, o: &SearchOptions) -> Result<(State, Summary), DriverError> {
     let id = search_id(&task.id.to_string(), o.settings.seed);
     let paths = o.out.as_ref().map(|d| Paths::new(d, &id));
+    // Held to the end: a second run of this search on the same --out would interleave states.
+    let _lock = match &o.out {
+        Some(d) => Some(
+            crate::fsutil::lock(
+                &crate::fsutil::lock_path(d, &format!("search-{id}")),
+                &format!("search {}", task.id),
+            )
+            .map_err(DriverError::BadInput)?,
+        ),
+        None => None,
+    };
     let resumed = match (&paths, o.resume) {
         (None, true) => {
             return Err(DriverError::BadInput(
@@ -126,6 +137,7 @@ pub fn run(task: &Task, o: &SearchOptions) -> Result<(State, Summary), DriverErr
         .as_ref()
         .map_or(0.0, |s| s.tree.nodes.iter().map(|n| n.cost_usd).sum());
     let backend = backend(o, spent)?;
+    let origin = checkpoint::Origin::new(&o.backend, o.stage, &task.scene);
     if let (Some(s), Some(p)) = (&resumed, &paths) {
         checkpoint::check_resumable(
             &p.state,
@@ -133,6 +145,7 @@ pub fn run(task: &Task, o: &SearchOptions) -> Result<(State, Summary), DriverErr
             &task.id.to_string(),
             &backend.model(),
             &o.settings,
+            &origin,
         )
         .map_err(DriverError::BadInput)?;
     }
@@ -158,6 +171,7 @@ pub fn run(task: &Task, o: &SearchOptions) -> Result<(State, Summary), DriverErr
             Some(s) => s,
             None => search.start().await,
         };
+        state.origin.get_or_insert(origin);
         let mut save = |s: &State| match &paths {
             Some(p) => checkpoint::save(&p.state, s),
             None => Ok(()),

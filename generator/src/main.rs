@@ -233,9 +233,14 @@ impl SearchArgs {
         resume: bool,
         progress: bool,
     ) -> anyhow::Result<driver::SearchOptions> {
-        if self.batch == 0 || self.islands == 0 {
-            return Err(bad("--batch and --islands must be at least 1"));
-        }
+        let workers = self.workers.unwrap_or_else(|| {
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            cores.min(generator::sweep::config::MAX_WORKERS)
+        });
+        generator::sweep::config::check_search_sizes(workers, self.batch, self.islands, |f| {
+            format!("--{f}")
+        })
+        .map_err(bad)?;
         if self.wall_time.is_some_and(|w| w.is_nan() || w <= 0.0)
             || self.max_cost.is_some_and(|c| c.is_nan() || c < 0.0)
         {
@@ -273,9 +278,7 @@ impl SearchArgs {
                 cost_usd: self.max_cost,
             },
             stage: self.stage.into(),
-            workers: self
-                .workers
-                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+            workers,
             out,
             resume,
             progress,
@@ -388,7 +391,10 @@ fn worker() -> anyhow::Result<Worker> {
 
 /// Reads a program file; unreadable files are bad input, undecodable text is a program error.
 fn read_program(path: &Path) -> anyhow::Result<Result<String, ProgramError>> {
-    let bytes = std::fs::read(path).map_err(|e| bad(format!("{}: {e}", path.display())))?;
+    // The sandbox refuses a program past its source cap with its own message; one far past
+    // it is refused here, unread.
+    let cap = scenes::program::Limits::default().max_source_bytes as u64;
+    let bytes = generator::fsutil::read_capped(path, cap.saturating_mul(16)).map_err(bad)?;
     Ok(String::from_utf8(bytes).map_err(|e| ProgramError {
         kind: ErrorKind::Syntax,
         line: None,
@@ -475,8 +481,9 @@ fn cmd_generate(
     json: bool,
 ) -> anyhow::Result<()> {
     use generator::sweep::{self, config::Config, units::Shard};
-    let text = std::fs::read_to_string(config_path)
-        .map_err(|e| bad(format!("{}: {e}", config_path.display())))?;
+    let text =
+        generator::fsutil::read_text_capped(config_path, generator::fsutil::MAX_CONFIG_BYTES)
+            .map_err(bad)?;
     let config = Config::parse(&text, config_path).map_err(bad)?;
     let mut dirs = scene_dirs.to_vec();
     dirs.extend(config.sweep.scenes.iter().cloned());

@@ -8,6 +8,7 @@ use serde_json::Value;
 
 mod builtin;
 mod generate;
+mod hostile;
 mod ik;
 // The fault-injecting server of the backends' tests, here behind a whole search.
 #[path = "../../backends/tests/loopback/server.rs"]

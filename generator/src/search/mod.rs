@@ -146,6 +146,26 @@ pub enum Stop {
     Exhausted,
 }
 
+/// Longest feedback a node stores and a prompt shows of it, bytes: feedback quotes what a
+/// program and a backend said, and both are untrusted.
+pub const MAX_FEEDBACK_BYTES: usize = 4096;
+
+/// Longest note a node stores, bytes.
+pub const MAX_NOTE_BYTES: usize = 1024;
+
+/// `text` within `max` bytes, with a mark where it was cut.
+fn capped(text: &str, max: usize) -> String {
+    scenes::program::truncated(text, max).into_owned()
+}
+
+/// Notes within [`MAX_NOTE_BYTES`] each.
+fn capped_notes(notes: Vec<String>) -> Vec<String> {
+    notes
+        .into_iter()
+        .map(|x| capped(&x, MAX_NOTE_BYTES))
+        .collect()
+}
+
 /// Batches in a row of nothing but repeats after which the search stops: the backend has
 /// nothing new to propose from this tree (a deterministic one can run dry).
 pub const STALE_BATCHES: u32 = 5;
@@ -167,6 +187,10 @@ pub struct State {
     pub elapsed_s: f64,
     /// Why the last run stopped (none while running).
     pub stop: Option<Stop>,
+    /// What the tree was grown against, which a resumed run must match (none in states
+    /// written before it was recorded).
+    #[serde(default)]
+    pub origin: Option<checkpoint::Origin>,
 }
 
 /// What ends a search early with an error.
@@ -371,6 +395,7 @@ impl Search {
             tree,
             elapsed_s: 0.0,
             stop: None,
+            origin: None,
         }
     }
 
@@ -531,7 +556,7 @@ fn draw_batch(tree: &Tree, s: &Settings, n: usize) -> Vec<Draw> {
 fn fill_evaluation(n: &mut Node, o: &crate::evaluate::Outcome) {
     n.score = o.eval.score;
     n.band = o.eval.band;
-    n.feedback = o.eval.feedback.clone();
+    n.feedback = capped(&o.eval.feedback, MAX_FEEDBACK_BYTES);
     n.modes = o.eval.plan.as_ref().map(|p| p.len());
     n.feasible = o.ik.as_ref().is_some_and(|r| r.feasible);
     n.valid = o.eval.band == Band::Valid;
@@ -557,10 +582,14 @@ fn copy_evaluation(n: &mut Node, from: &Node) {
 fn internal_failure(n: &mut Node, what: &str) {
     n.score = 0.0;
     n.band = Band::Program;
-    n.feedback = format!(
-        "band program (score 0): the evaluation failed inside the evaluator ({what}); this is not the program's fault"
+    n.feedback = capped(
+        &format!(
+            "band program (score 0): the evaluation failed inside the evaluator ({what}); this is not the program's fault"
+        ),
+        MAX_FEEDBACK_BYTES,
     );
-    n.notes.push(format!("internal: {what}"));
+    n.notes
+        .push(capped(&format!("internal: {what}"), MAX_NOTE_BYTES));
 }
 
 impl Run {
@@ -621,7 +650,7 @@ impl Run {
             parent: parent.program.clone(),
             parent_score: parent.score,
             parent_feedback: if s.text_feedback {
-                parent.feedback.clone()
+                capped(&parent.feedback, MAX_FEEDBACK_BYTES)
             } else {
                 String::new()
             },
@@ -718,7 +747,10 @@ impl Run {
                             "the resample gave no program: the rejected candidate kept".into(),
                         );
                     } else {
-                        n.feedback = format!("band program (score 0): no program came back: {e}");
+                        n.feedback = capped(
+                            &format!("band program (score 0): no program came back: {e}"),
+                            MAX_FEEDBACK_BYTES,
+                        );
                     }
                     break;
                 }
@@ -794,7 +826,7 @@ impl Run {
         n.cost_usd = spent.cost_usd;
         n.clock.llm_s = spent.llm_s;
         let Some((child, v, sim)) = chosen else {
-            n.notes = notes;
+            n.notes = capped_notes(notes);
             return Slot::Node(Box::new(n));
         };
         notes.push(child.how.clone());
@@ -866,7 +898,7 @@ impl Run {
                 ));
             }
         }
-        n.notes = notes;
+        n.notes = capped_notes(notes);
         Slot::Node(Box::new(n))
     }
 }

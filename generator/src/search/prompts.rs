@@ -48,7 +48,9 @@ fn program_section(s: &mut String, title: &str, n: &Node, feedback: bool) {
         n.program
     );
     if feedback && !n.feedback.is_empty() {
-        let _ = writeln!(s, "Evaluator feedback:\n{}", n.feedback);
+        // Bounded here too: a tree from an older build may hold longer feedback.
+        let fb = scenes::program::truncated(&n.feedback, super::MAX_FEEDBACK_BYTES);
+        let _ = writeln!(s, "Evaluator feedback:\n{fb}");
     }
     s.push('\n');
 }
@@ -85,6 +87,7 @@ pub fn user_turn(mutation: Mutation, c: &Context) -> String {
 
 /// The user turn after a reply that gave no usable program.
 pub fn retry_turn(error: &str) -> String {
+    let error = scenes::program::truncated(error, super::MAX_FEEDBACK_BYTES);
     format!(
         "Your reply could not be used: {error}\nReply again: SEARCH/REPLACE blocks that match the parent program exactly, or the whole program in one ```python block."
     )

@@ -664,3 +664,126 @@ fn a_node_is_charged_its_own_evaluation_not_the_wait_for_a_worker() {
         a.elapsed_s
     );
 }
+
+/// The longest run of `c` in `s`.
+fn longest_run(s: &str, c: char) -> usize {
+    s.split(|x| x != c).map(str::len).max().unwrap_or(0)
+}
+
+#[test]
+fn a_program_that_fails_with_huge_text_leaves_bounded_feedback_prompts_and_checkpoints() {
+    // Issue 50: `fail("E" * 30000000)` gave 20 MB of feedback in every later prompt. 3 MB
+    // here, a thousand times the cap, keeps the test fast.
+    let b = Scripted::new(|_, i| {
+        Ok(program(&format!(
+            "walk(plan, {})\nfail(\"E\" * 3000000)\n",
+            i + 1
+        )))
+    });
+    let (state, saved) = grow(&search(b.clone(), one_island(3), 4, 1), None);
+    assert_eq!(state.tree.evaluated(), 4);
+    let cap = MAX_FEEDBACK_BYTES;
+    for n in &state.tree.nodes {
+        assert!(
+            n.feedback.len() <= cap,
+            "node {}: {} bytes",
+            n.id,
+            n.feedback.len()
+        );
+        assert!(n.notes.iter().all(|x| x.len() <= MAX_NOTE_BYTES));
+    }
+    let failed: Vec<_> = state.tree.evaluated_nodes().collect();
+    assert!(
+        failed
+            .iter()
+            .all(|n| n.feedback.contains("EEEE") && n.feedback.contains("more bytes cut]")),
+        "the feedback keeps the start of the message and says it was cut"
+    );
+    // Every later prompt carries a parent's feedback, bounded.
+    for r in b.requests() {
+        for m in &r.messages {
+            assert!(
+                longest_run(&m.content, 'E') <= cap,
+                "{} bytes",
+                m.content.len()
+            );
+        }
+        if let Purpose::Propose {
+            parent_feedback, ..
+        } = &r.purpose
+        {
+            assert!(parent_feedback.len() <= cap);
+        }
+    }
+    // The checkpoint: programs (short here) and bounded text per node.
+    let last = serde_json::to_string(saved.last().expect("saved")).expect("encodes");
+    let per_node = cap + 4 * MAX_NOTE_BYTES + 64 * 1024;
+    assert!(
+        last.len() <= state.tree.nodes.len() * per_node,
+        "{} bytes for {} nodes",
+        last.len(),
+        state.tree.nodes.len()
+    );
+}
+
+#[test]
+fn a_resume_against_another_backend_stage_scene_or_robot_is_refused_naming_both() {
+    let (state, _) = grow(&search(builtin(), one_island(2), 2, 1), None);
+    let t = task(PPP2);
+    let origin = checkpoint::Origin::new("builtin", Stage::Rules, &t.scene);
+    let state = State {
+        origin: Some(origin.clone()),
+        ..state
+    };
+    let path = std::path::Path::new("out/searches/s.json");
+    let check = |o: &checkpoint::Origin| {
+        checkpoint::check_resumable(path, &state, PPP2, &state.model, &state.settings, o)
+    };
+    assert_eq!(check(&origin), Ok(()));
+    let e = check(&checkpoint::Origin {
+        stage: Stage::Ik,
+        ..origin.clone()
+    })
+    .unwrap_err();
+    assert!(e.contains("--stage rules, this one ik"), "{e}");
+    let e = check(&checkpoint::Origin {
+        backend: "record:r.jsonl".into(),
+        ..origin.clone()
+    })
+    .unwrap_err();
+    assert!(
+        e.contains("--backend builtin, this one record:r.jsonl"),
+        "{e}"
+    );
+    // The scene file edited between the kill and the resume: one object moved 1 cm.
+    let mut moved = t.scene.clone();
+    moved.objects[1].xyz[0] += 0.01;
+    let e = check(&checkpoint::Origin::new("builtin", Stage::Rules, &moved)).unwrap_err();
+    assert!(e.contains("the scene of") && e.contains("changed"), "{e}");
+    // The same scene read from another path is the same scene.
+    let mut elsewhere = t.scene.clone();
+    elsewhere.source = "/elsewhere/parkour_pick_place_2.toml".into();
+    assert_eq!(
+        check(&checkpoint::Origin::new(
+            "builtin",
+            Stage::Rules,
+            &elsewhere
+        )),
+        Ok(())
+    );
+    let e = check(&checkpoint::Origin {
+        robot: "0".repeat(64),
+        ..origin.clone()
+    })
+    .unwrap_err();
+    assert!(e.contains("robot model changed"), "{e}");
+    // A state written before origins were recorded resumes as it did.
+    let old = State {
+        origin: None,
+        ..state.clone()
+    };
+    assert_eq!(
+        checkpoint::check_resumable(path, &old, PPP2, &old.model, &old.settings, &origin),
+        Ok(())
+    );
+}

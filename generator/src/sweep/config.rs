@@ -26,6 +26,37 @@ use crate::search::sampling::{MutationMix, Weighting};
 use crate::search::tree::Migration;
 use crate::search::{Budget, Settings};
 
+/// Most searches of a sweep at once: each has its own threads.
+pub const MAX_JOBS: usize = 256;
+/// Most evaluations at once within one search: each is a thread (and a worker process).
+pub const MAX_WORKERS: usize = 256;
+/// Most proposals per batch: each holds a prompt and its reply in memory.
+pub const MAX_BATCH: usize = 1024;
+/// Most islands: the tree keeps per-island tables.
+pub const MAX_ISLANDS: usize = 1024;
+/// Most inspirations of each kind: each is a whole program (up to 64 KiB) in the prompt.
+pub const MAX_INSPIRATIONS: usize = 64;
+
+/// Checks the sizes of a search (from `[search]` or the command line) against their caps;
+/// `name` turns a field into the name the user wrote.
+pub fn check_search_sizes(
+    workers: usize,
+    batch: usize,
+    islands: usize,
+    name: impl Fn(&str) -> String,
+) -> Result<(), String> {
+    for (field, v, max) in [
+        ("workers", workers, MAX_WORKERS),
+        ("batch", batch, MAX_BATCH),
+        ("islands", islands, MAX_ISLANDS),
+    ] {
+        if v == 0 || v > max {
+            return Err(format!("{}: must be in 1..={max}, not {v}", name(field)));
+        }
+    }
+    Ok(())
+}
+
 /// A count, or an explicit list.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
@@ -182,13 +213,38 @@ pub struct Config {
 impl Config {
     /// Parses `text` (from `path`, for messages and relative scene directories).
     pub fn parse(text: &str, path: &Path) -> Result<Config, String> {
-        let mut c: Config = toml::from_str(text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let mut c: Config = toml::from_str(scenes::program::without_bom(text))
+            .map_err(|e| format!("{}: {e}", path.display()))?;
         let err = |key: &str, what: &str| format!("{}: {key}: {what}", path.display());
         if c.sweep.tasks.is_empty() {
             return Err(err("sweep.tasks", "names no task"));
         }
-        if c.sweep.jobs == Some(0) {
-            return Err(err("sweep.jobs", "must be at least 1"));
+        if let Some(j) = c.sweep.jobs
+            && !(1..=MAX_JOBS).contains(&j)
+        {
+            return Err(err(
+                "sweep.jobs",
+                &format!("must be in 1..={MAX_JOBS}, not {j}"),
+            ));
+        }
+        // Counts are checked here, before anything is enumerated; lists are as long as the
+        // file, which the caller caps.
+        let max = super::units::MAX_UNITS;
+        if let CountOr::Count(n) = c.sweep.variations
+            && n >= max
+        {
+            return Err(err(
+                "sweep.variations",
+                &format!("{n} variations per task is past the sweep's cap of {max} units"),
+            ));
+        }
+        if let CountOr::Count(n) = c.sweep.seeds
+            && n > max
+        {
+            return Err(err(
+                "sweep.seeds",
+                &format!("{n} seeds per task is past the sweep's cap of {max} units"),
+            ));
         }
         if let CountOr::List(v) = &c.sweep.variations {
             if v.is_empty() {
@@ -210,11 +266,16 @@ impl Config {
         if s.budget == 0 {
             return Err(err("search.budget", "must be at least 1"));
         }
-        if s.workers == 0 || s.batch == 0 || s.islands == 0 {
-            return Err(err(
-                "search.workers, search.batch, search.islands",
-                "must be at least 1",
-            ));
+        check_search_sizes(s.workers, s.batch, s.islands, |f| {
+            format!("{}: search.{f}", path.display())
+        })?;
+        for (key, v) in [
+            ("search.inspirations_top", s.inspirations_top),
+            ("search.inspirations_random", s.inspirations_random),
+        ] {
+            if v.is_some_and(|v| v > MAX_INSPIRATIONS) {
+                return Err(err(key, &format!("must be at most {MAX_INSPIRATIONS}")));
+            }
         }
         if s.wall_time.is_some_and(|w| !(w > 0.0)) {
             return Err(err("search.wall_time", "must be positive"));
@@ -339,5 +400,51 @@ mod tests {
         assert!(e.contains("output.fps"), "{e}");
         let e = parse("[sweep]\ntasks = \"a/b\"\n[search]\nbackend = \"builtin\"\n").unwrap_err();
         assert!(e.contains("tasks"), "{e}");
+    }
+
+    #[test]
+    fn sweep_sizes_past_their_caps_are_refused_naming_the_key() {
+        // The sizes (a trillion seeds aborted the process, 1e8 variations grew
+        // memory without bound), and thread and batch counts that would do the same.
+        let cases = [
+            (
+                "[sweep]\ntasks = [\"a/b\"]\nseeds = 1000000000000\n",
+                "sweep.seeds",
+            ),
+            (
+                "[sweep]\ntasks = [\"a/b\"]\nvariations = 100000000\n",
+                "sweep.variations",
+            ),
+            ("[sweep]\ntasks = [\"a/b\"]\njobs = 100000\n", "sweep.jobs"),
+            (
+                "[sweep]\ntasks = [\"a/b\"]\n[search]\nbatch = 1000000000\n",
+                "search.batch",
+            ),
+            (
+                "[sweep]\ntasks = [\"a/b\"]\n[search]\nworkers = 1000000\n",
+                "search.workers",
+            ),
+            (
+                "[sweep]\ntasks = [\"a/b\"]\n[search]\nislands = 1000000\n",
+                "search.islands",
+            ),
+            (
+                "[sweep]\ntasks = [\"a/b\"]\n[search]\ninspirations_top = 100000\n",
+                "search.inspirations_top",
+            ),
+        ];
+        for (head, key) in cases {
+            // `[search]` once, with the backend, whichever table the case writes to.
+            let text = if head.contains("[search]") {
+                head.replace("[search]\n", "[search]\nbackend = \"builtin\"\n")
+            } else {
+                format!("{head}[search]\nbackend = \"builtin\"\n")
+            };
+            let e = parse(&text).unwrap_err();
+            assert!(
+                e.contains("dir/SWEEP.toml") && e.contains(key),
+                "{text}: {e}"
+            );
+        }
     }
 }

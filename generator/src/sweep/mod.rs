@@ -21,7 +21,6 @@ use std::time::Instant;
 
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde::Serialize;
-use sha2::{Digest, Sha256};
 
 use datasets::episodes::EpisodeMeta;
 use datasets::lerobot::{self, RobotInfo, SweepInfo, Totals, UnitRecord};
@@ -110,9 +109,6 @@ fn internal(m: impl Into<String>) -> DriverError {
 
 /// The robot sidecar of the built-in G1 at `fps`.
 pub fn robot_info(model: &robots::Model, fps: f64) -> RobotInfo {
-    let mut h = Sha256::new();
-    h.update(robots::g1::URDF.as_bytes());
-    h.update(robots::g1::SIDE.as_bytes());
     let sdk: Vec<String> = robots::g1::SDK_JOINT_ORDER
         .iter()
         .map(|s| s.to_string())
@@ -125,7 +121,7 @@ pub fn robot_info(model: &robots::Model, fps: f64) -> RobotInfo {
         .collect();
     RobotInfo {
         model_id: "unitree_g1_29dof_rev_1_0 (motiondisco robots/g1)".into(),
-        model_sha256: h.finalize().iter().map(|b| format!("{b:02x}")).collect(),
+        model_sha256: crate::search::checkpoint::robot_fingerprint(),
         joint_names: sdk,
         body_names: model.body_name.clone(),
         joint_child_body: child,
@@ -150,20 +146,115 @@ fn versions() -> BTreeMap<String, String> {
     .collect()
 }
 
-/// Checks `out` against the sweep: the same configuration as any run before (all shards share
-/// `meta/sweep.json`), and without `--resume` none of this shard's units begun.
-fn check_out(o: &SweepOptions, mine: &[Unit]) -> Result<(), DriverError> {
+/// What a sweep's data were computed against besides its configuration: the scenes it uses
+/// and the robot (`meta/fingerprint.json`, written by the first run).
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+struct Fingerprint {
+    /// [`crate::search::checkpoint::robot_fingerprint`].
+    robot: String,
+    /// Per scene name: the file it was read from and its fingerprint.
+    scenes: BTreeMap<String, (String, String)>,
+}
+
+impl Fingerprint {
+    fn of(lib: &SceneLibrary, names: &[&str]) -> Fingerprint {
+        use crate::search::checkpoint::{robot_fingerprint, scene_fingerprint};
+        Fingerprint {
+            robot: robot_fingerprint(),
+            scenes: names
+                .iter()
+                .filter_map(|n| lib.scene(n))
+                .map(|s| (s.name.clone(), (s.source.clone(), scene_fingerprint(s))))
+                .collect(),
+        }
+    }
+
+    /// What changed from `was` to `self`, in words (empty: nothing).
+    fn changes(&self, was: &Fingerprint) -> Vec<String> {
+        use crate::search::checkpoint::short;
+        let mut out = Vec::new();
+        for (name, (file, old)) in &was.scenes {
+            match self.scenes.get(name) {
+                Some((now_file, new)) if new != old => out.push(format!(
+                    "scene '{name}' ({now_file}) is not the one the sweep began with (fingerprint {} then, {} now)",
+                    short(old),
+                    short(new)
+                )),
+                None => out.push(format!("scene '{name}' (read from {file}) is gone")),
+                _ => {}
+            }
+        }
+        if self.robot != was.robot {
+            out.push(format!(
+                "the robot model is not the one the sweep began with (fingerprint {} then, {} now; another build of motiondisco?)",
+                short(&was.robot),
+                short(&self.robot)
+            ));
+        }
+        out
+    }
+}
+
+/// The keys whose values differ between two JSON trees, as dotted paths.
+fn changed_keys(was: &serde_json::Value, now: &serde_json::Value, at: &str) -> Vec<String> {
+    use serde_json::Value;
+    match (was, now) {
+        (Value::Object(a), Value::Object(b)) => {
+            let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            keys.into_iter()
+                .flat_map(|k| {
+                    let path = if at.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{at}.{k}")
+                    };
+                    let null = Value::Null;
+                    changed_keys(a.get(k).unwrap_or(&null), b.get(k).unwrap_or(&null), &path)
+                })
+                .collect()
+        }
+        _ if was == now => Vec::new(),
+        _ => vec![format!("{at} (was {was}, now {now})")],
+    }
+}
+
+/// Checks `out` against the sweep: the same configuration, scenes and robot as any run before
+/// (all shards share `meta/sweep.json` and `meta/fingerprint.json`), and without `--resume`
+/// none of this shard's units begun.
+fn check_out(o: &SweepOptions, mine: &[Unit], scenes: &[&str]) -> Result<(), DriverError> {
     let saved = o.out.join("meta").join("sweep.json");
+    let json = serde_json::to_value(&o.config).map_err(|e| internal(e.to_string()))?;
     if saved.exists() {
         let text = std::fs::read_to_string(&saved)
             .map_err(|e| bad(format!("{}: {e}", saved.display())))?;
         let earlier: Config =
             serde_json::from_str(&text).map_err(|e| bad(format!("{}: {e}", saved.display())))?;
         if earlier != o.config {
+            let was = serde_json::to_value(&earlier).map_err(|e| internal(e.to_string()))?;
             return Err(bad(format!(
-                "{} holds a sweep with another configuration ({}); give the same SWEEP.toml or another --out",
+                "{} holds a sweep with another configuration ({}; changed: {}); give the same SWEEP.toml or another --out",
                 o.out.display(),
-                saved.display()
+                saved.display(),
+                changed_keys(&was, &json, "").join(", ")
+            )));
+        }
+    }
+    let marks = o.out.join("meta").join("fingerprint.json");
+    let now = Fingerprint::of(&o.library, scenes);
+    if marks.exists() {
+        let text = std::fs::read_to_string(&marks)
+            .map_err(|e| bad(format!("{}: {e}", marks.display())))?;
+        let was: Fingerprint =
+            serde_json::from_str(&text).map_err(|e| bad(format!("{}: {e}", marks.display())))?;
+        let changes = now.changes(&was);
+        if !changes.is_empty() {
+            return Err(bad(format!(
+                "{} holds a sweep computed against other inputs ({}): {}; restore them, or write to another --out",
+                o.out.display(),
+                marks.display(),
+                changes.join("; ")
             )));
         }
     }
@@ -183,16 +274,30 @@ fn check_out(o: &SweepOptions, mine: &[Unit]) -> Result<(), DriverError> {
             u.seed
         )));
     }
-    let json = serde_json::to_string_pretty(&o.config).map_err(|e| internal(e.to_string()))?;
-    datasets::io::write_atomic(&saved, json.as_bytes()).map_err(bad)
+    let text = serde_json::to_string_pretty(&json).map_err(|e| internal(e.to_string()))?;
+    datasets::io::write_atomic(&saved, text.as_bytes()).map_err(bad)?;
+    if !marks.exists() {
+        let text = serde_json::to_string_pretty(&now).map_err(|e| internal(e.to_string()))?;
+        datasets::io::write_atomic(&marks, text.as_bytes()).map_err(bad)?;
+    }
+    Ok(())
 }
 
 /// Runs this shard's units of the sweep, then rebuilds the dataset's LeRobot files.
 pub fn run(o: &SweepOptions) -> Result<SweepReport, DriverError> {
     let t0 = Instant::now();
     let all = units::units(&o.config, &o.library).map_err(bad)?;
-    let mine: Vec<Unit> = all.iter().filter(|u| o.shard.owns(u)).cloned().collect();
-    check_out(o, &mine)?;
+    // At most MAX_UNITS, checked as they were enumerated.
+    let mine: Vec<Unit> = all.of_shard(o.shard).collect();
+    // Shards of one sweep share the directory, each under its own lock (and each search
+    // under its own, so that two shardings of one sweep cannot run a unit twice at once).
+    let name = format!("generate-{}-of-{}", o.shard.index, o.shard.count);
+    let _lock = crate::fsutil::lock(
+        &crate::fsutil::lock_path(&o.out, &name),
+        &format!("generate --shard {}/{}", o.shard.index, o.shard.count),
+    )
+    .map_err(bad)?;
+    check_out(o, &mine, &all.scenes())?;
     // Fail on a bad backend before any search starts.
     backends::Spec::parse(&o.config.search.backend)
         .map_err(|e| bad(format!("search.backend: {e}")))?;
@@ -249,7 +354,7 @@ pub fn run(o: &SweepOptions) -> Result<SweepReport, DriverError> {
     // What finished is kept and indexed even when a unit failed.
     let info = SweepInfo {
         config: o.config_text.clone(),
-        units_total: all.len(),
+        units_total: all.len() as usize,
         versions: versions(),
     };
     let totals: Totals = lerobot::finalize(&o.out, &info).map_err(internal)?;
@@ -259,7 +364,7 @@ pub fn run(o: &SweepOptions) -> Result<SweepReport, DriverError> {
     let mut units = results.into_inner().unwrap_or_else(|e| e.into_inner());
     units.sort_by_key(|r| r.unit);
     Ok(SweepReport {
-        units_total: all.len(),
+        units_total: all.len() as usize,
         units_shard: mine.len(),
         units,
         dataset_units: totals.units,

@@ -40,53 +40,123 @@ pub fn glob(pattern: &str, text: &str) -> bool {
     p[i..].iter().all(|&c| c == '*')
 }
 
-/// The variation names of the config.
-fn variations(c: &Config) -> Vec<String> {
+/// Most units a sweep may have. A unit is a search of minutes to hours: 100 000 of them is
+/// past what any cluster runs in a night, and the task list they are enumerated from (one
+/// entry per task and variation) stays within tens of MB.
+pub const MAX_UNITS: u64 = 100_000;
+
+/// The variation names of the config, one at a time (a count is never expanded in full).
+fn variations(c: &Config) -> Box<dyn Iterator<Item = String> + '_> {
     match &c.sweep.variations {
-        CountOr::Count(n) => std::iter::once("default".to_string())
-            .chain((1..=*n).map(|k| format!("v{k}")))
-            .collect(),
-        CountOr::List(v) => v.clone(),
+        CountOr::Count(n) => Box::new(
+            std::iter::once("default".to_string()).chain((1..=*n).map(|k| format!("v{k}"))),
+        ),
+        CountOr::List(v) => Box::new(v.iter().cloned()),
     }
 }
 
-fn seeds(c: &Config) -> Vec<u64> {
+/// How many seeds each (task, variation) runs.
+fn seed_count(c: &Config) -> u64 {
     match &c.sweep.seeds {
-        CountOr::Count(n) => (0..*n).collect(),
-        CountOr::List(v) => v.clone(),
+        CountOr::Count(n) => *n,
+        CountOr::List(v) => v.len() as u64,
+    }
+}
+
+/// The sweep's units: every task (with its variation) times every seed, enumerated on demand
+/// rather than held, unit `i` being task `i / seeds` with seed number `i % seeds`.
+#[derive(Clone, Debug)]
+pub struct Units {
+    tasks: Vec<TaskId>,
+    seeds: CountOr<u64>,
+}
+
+impl Units {
+    /// Units in all.
+    pub fn len(&self) -> u64 {
+        self.tasks.len() as u64 * self.per_task()
+    }
+
+    /// Whether there is none (never, for a parsed config).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn per_task(&self) -> u64 {
+        match &self.seeds {
+            CountOr::Count(n) => *n,
+            CountOr::List(v) => v.len() as u64,
+        }
+    }
+
+    /// Unit `index`, if there is one.
+    pub fn get(&self, index: u64) -> Option<Unit> {
+        let per = self.per_task();
+        let task = self
+            .tasks
+            .get(usize::try_from(index.checked_div(per)?).ok()?)?;
+        let k = index % per;
+        let seed = match &self.seeds {
+            CountOr::Count(_) => k,
+            CountOr::List(v) => *v.get(usize::try_from(k).ok()?)?,
+        };
+        Some(Unit {
+            index,
+            task: task.clone(),
+            seed,
+        })
+    }
+
+    /// Every unit, in order.
+    pub fn iter(&self) -> impl Iterator<Item = Unit> + '_ {
+        (0..self.len()).filter_map(|i| self.get(i))
+    }
+
+    /// The units of `shard`, in order.
+    pub fn of_shard(&self, shard: Shard) -> impl Iterator<Item = Unit> + '_ {
+        (shard.index..self.len())
+            .step_by(usize::try_from(shard.count).unwrap_or(usize::MAX))
+            .filter_map(|i| self.get(i))
+    }
+
+    /// The distinct scenes of the sweep, in order of first use.
+    pub fn scenes(&self) -> Vec<&str> {
+        let mut out: Vec<&str> = Vec::new();
+        for t in &self.tasks {
+            if !out.contains(&t.scene.as_str()) {
+                out.push(&t.scene);
+            }
+        }
+        out
     }
 }
 
 /// Every unit of the sweep, in order: tasks in the order of the patterns (a pattern's matches
 /// in the library's order), then variations, then seeds. A task matched twice counts once.
-pub fn units(c: &Config, lib: &SceneLibrary) -> Result<Vec<Unit>, String> {
+/// A sweep of more than [`MAX_UNITS`] units is refused before it is enumerated.
+pub fn units(c: &Config, lib: &SceneLibrary) -> Result<Units, String> {
     let goals: Vec<(String, String)> = lib
         .default_task_goals()
         .map(|(id, _, _)| (id.scene, id.goal))
         .collect();
+    let per_task = seed_count(c);
+    let too_many = |tasks: u64| {
+        format!(
+            "sweep.tasks × sweep.variations × sweep.seeds: at least {tasks} tasks (with their variations) × {per_task} seeds is more than {MAX_UNITS} units; split the sweep or give fewer variations or seeds"
+        )
+    };
+    // Checked before any task is built, so that a huge count costs nothing.
+    if per_task > MAX_UNITS {
+        return Err(too_many(1));
+    }
     let mut tasks: Vec<TaskId> = Vec::new();
+    let mut seen: std::collections::HashSet<TaskId> = std::collections::HashSet::new();
     for pat in &c.sweep.tasks {
         let parts: Vec<&str> = pat.split('/').collect();
-        let found: Vec<TaskId> = match parts.as_slice() {
-            [s, g] => goals
+        let matched: Vec<&(String, String)> = match parts.as_slice() {
+            [s, g] | [s, _, g] => goals
                 .iter()
                 .filter(|(sc, go)| glob(s, sc) && glob(g, go))
-                .flat_map(|(sc, go)| {
-                    variations(c).into_iter().map(move |v| TaskId {
-                        scene: sc.clone(),
-                        variation: v,
-                        goal: go.clone(),
-                    })
-                })
-                .collect(),
-            [s, v, g] => goals
-                .iter()
-                .filter(|(sc, go)| glob(s, sc) && glob(g, go))
-                .map(|(sc, go)| TaskId {
-                    scene: sc.clone(),
-                    variation: (*v).to_string(),
-                    goal: go.clone(),
-                })
                 .collect(),
             _ => {
                 return Err(format!(
@@ -94,7 +164,7 @@ pub fn units(c: &Config, lib: &SceneLibrary) -> Result<Vec<Unit>, String> {
                 ));
             }
         };
-        if found.is_empty() {
+        if matched.is_empty() {
             return Err(format!(
                 "sweep.tasks: {pat:?} matches no task (scene/goal pairs: {})",
                 goals
@@ -104,26 +174,34 @@ pub fn units(c: &Config, lib: &SceneLibrary) -> Result<Vec<Unit>, String> {
                     .join(", ")
             ));
         }
-        for t in found {
-            lib.task(&t)
-                .map_err(|e| format!("sweep.tasks: {pat:?}: {e}"))?;
-            if !tasks.contains(&t) {
+        for (sc, go) in matched {
+            let names: Box<dyn Iterator<Item = String>> = match parts.as_slice() {
+                [_, v, _] => Box::new(std::iter::once((*v).to_string())),
+                _ => variations(c),
+            };
+            for v in names {
+                let t = TaskId {
+                    scene: sc.clone(),
+                    variation: v,
+                    goal: go.clone(),
+                };
+                if seen.contains(&t) {
+                    continue;
+                }
+                if (tasks.len() as u64 + 1).saturating_mul(per_task) > MAX_UNITS {
+                    return Err(too_many(tasks.len() as u64 + 1));
+                }
+                lib.task(&t)
+                    .map_err(|e| format!("sweep.tasks: {pat:?}: {e}"))?;
+                seen.insert(t.clone());
                 tasks.push(t);
             }
         }
     }
-    let seeds = seeds(c);
-    let mut out = Vec::new();
-    for t in tasks {
-        for &seed in &seeds {
-            out.push(Unit {
-                index: out.len() as u64,
-                task: t.clone(),
-                seed,
-            });
-        }
-    }
-    Ok(out)
+    Ok(Units {
+        tasks,
+        seeds: c.sweep.seeds.clone(),
+    })
 }
 
 /// Shard `i` of `n`.
@@ -212,7 +290,7 @@ mod tests {
     fn units_run_tasks_then_variations_then_seeds() {
         let lib = SceneLibrary::builtin().unwrap();
         let c = config(r#"["parkour_*/*", "banana/mirror/grasp_banana"]"#, "1", "2");
-        let u = units(&c, &lib).unwrap();
+        let u: Vec<Unit> = units(&c, &lib).unwrap().iter().collect();
         let names: Vec<String> = u.iter().map(|u| format!("{} {}", u.task, u.seed)).collect();
         assert_eq!(
             names,
@@ -237,11 +315,12 @@ mod tests {
     #[test]
     fn shards_partition_the_units() {
         let lib = SceneLibrary::builtin().unwrap();
-        let u = units(
+        let all = units(
             &config(r#"["*/*"]"#, "[\"default\", \"mirror\"]", "[3, 4, 5]"),
             &lib,
         )
         .unwrap();
+        let u: Vec<Unit> = all.iter().collect();
         assert_eq!(u.len(), 8 * 2 * 3);
         let mut seen = vec![0; u.len()];
         for i in 0..5 {
@@ -279,5 +358,42 @@ mod tests {
             ]))
             .is_err()
         );
+    }
+
+    #[test]
+    fn a_sweep_past_the_unit_cap_is_refused_and_a_large_one_is_enumerated_lazily() {
+        let lib = SceneLibrary::builtin().unwrap();
+        // Within each count's own cap, over the sweep's: three tasks (default, v1, v2) of
+        // half the cap's seeds each.
+        let half = MAX_UNITS / 2;
+        let e = units(
+            &config(r#"["banana/grasp_banana"]"#, "2", &half.to_string()),
+            &lib,
+        )
+        .unwrap_err();
+        assert!(e.contains(&format!("more than {MAX_UNITS} units")), "{e}");
+        // At the cap: one task of MAX_UNITS seeds, held as one task and a count.
+        let u = units(
+            &config(
+                r#"["banana/default/grasp_banana"]"#,
+                "0",
+                &MAX_UNITS.to_string(),
+            ),
+            &lib,
+        )
+        .unwrap();
+        assert_eq!(u.len(), MAX_UNITS);
+        assert_eq!(u.tasks.len(), 1);
+        let last = u.get(MAX_UNITS - 1).unwrap();
+        assert_eq!((last.index, last.seed), (MAX_UNITS - 1, MAX_UNITS - 1));
+        assert!(u.get(MAX_UNITS).is_none());
+        // A shard's units are every count-th, from its index.
+        let s = Shard {
+            index: 3,
+            count: 1000,
+        };
+        let mine: Vec<u64> = u.of_shard(s).map(|x| x.index).collect();
+        assert_eq!(mine.len() as u64, MAX_UNITS / 1000);
+        assert!(mine.iter().all(|i| i % 1000 == 3));
     }
 }
