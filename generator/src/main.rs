@@ -391,10 +391,10 @@ fn worker() -> anyhow::Result<Worker> {
 
 /// Reads a program file; unreadable files are bad input, undecodable text is a program error.
 fn read_program(path: &Path) -> anyhow::Result<Result<String, ProgramError>> {
-    // The sandbox refuses a program past its source cap with its own message; one far past
-    // it is refused here, unread.
+    // The sandbox refuses a program past its source cap with its own message, which names
+    // the size; only one past 1024 times the cap (64 MiB) is refused here, unread.
     let cap = scenes::program::Limits::default().max_source_bytes as u64;
-    let bytes = generator::fsutil::read_capped(path, cap.saturating_mul(16)).map_err(bad)?;
+    let bytes = generator::fsutil::read_capped(path, cap.saturating_mul(1024)).map_err(bad)?;
     Ok(String::from_utf8(bytes).map_err(|e| ProgramError {
         kind: ErrorKind::Syntax,
         line: None,
