@@ -107,6 +107,17 @@ fn backend(o: &SearchOptions, spent: f64, elapsed_s: f64) -> Result<Arc<dyn Back
 pub fn run(task: &Task, o: &SearchOptions) -> Result<(State, Summary), DriverError> {
     let id = search_id(&task.id.to_string(), o.settings.seed);
     let paths = o.out.as_ref().map(|d| Paths::new(d, &id));
+    // Held to the end: a second run of this search on the same --out would interleave states.
+    let _lock = match &o.out {
+        Some(d) => Some(
+            crate::fsutil::lock(
+                &crate::fsutil::lock_path(d, &format!("search-{id}")),
+                &format!("search {}", task.id),
+            )
+            .map_err(DriverError::BadInput)?,
+        ),
+        None => None,
+    };
     let resumed = match (&paths, o.resume) {
         (None, true) => {
             return Err(DriverError::BadInput(
@@ -135,6 +146,7 @@ pub fn run(task: &Task, o: &SearchOptions) -> Result<(State, Summary), DriverErr
         .map_or(0.0, |s| s.tree.nodes.iter().map(|n| n.cost_usd).sum());
     let elapsed_s = resumed.as_ref().map_or(0.0, |s| s.elapsed_s);
     let backend = backend(o, spent, elapsed_s)?;
+    let origin = checkpoint::Origin::new(&o.backend, o.stage, &task.scene);
     if let (Some(s), Some(p)) = (&resumed, &paths) {
         checkpoint::check_resumable(
             &p.state,
@@ -142,6 +154,7 @@ pub fn run(task: &Task, o: &SearchOptions) -> Result<(State, Summary), DriverErr
             &task.id.to_string(),
             &backend.model(),
             &o.settings,
+            &origin,
         )
         .map_err(DriverError::BadInput)?;
     }
@@ -167,6 +180,7 @@ pub fn run(task: &Task, o: &SearchOptions) -> Result<(State, Summary), DriverErr
             Some(s) => s,
             None => search.start().await,
         };
+        state.origin.get_or_insert(origin);
         let mut save = |s: &State| match &paths {
             Some(p) => checkpoint::save(&p.state, s),
             None => Ok(()),

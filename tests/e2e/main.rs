@@ -13,6 +13,7 @@ mod ik;
 // The fault-injecting server of the backends' tests, here behind a whole search.
 #[path = "../../backends/tests/loopback/server.rs"]
 mod loopback_server;
+mod operators;
 #[path = "../../backends/tests/loopback/plugin_build.rs"]
 mod plugin_build;
 mod robot;
