@@ -166,8 +166,9 @@ fn a_builtin_sweep_writes_a_dataset_that_pyarrow_reads_and_checks() {
     let (dir, v) = whole();
     assert_eq!(v["units_total"], 2);
     assert_eq!(v["dataset_units"], 2);
+    // Two seeds may find the same trajectory, which is stored once.
     let episodes = v["episodes"].as_u64().expect("episodes");
-    assert!(episodes >= 2, "{v}");
+    assert!(episodes >= 1, "{v}");
     for u in v["units"].as_array().expect("units") {
         // Six evaluated children, unless the builtin ran out of new programs first (the
         // scene's start meets its goal, so most rewrites give the root's program back).
