@@ -19,7 +19,7 @@ use crate::ik::problem::{Label, Row, Square, What};
 use crate::qp::Linear;
 use crate::qp::Qp;
 use crate::qp::ipm::{Kkt, Problem as KktProblem};
-use crate::sqp::{Info, Nlp, Outcome, Status};
+use crate::sqp::{self, Info, Nlp, Outcome, Status};
 
 /// Interior-point settings.
 #[derive(Clone, Debug)]
@@ -91,6 +91,11 @@ const ETA_PHI: f64 = 1e-4;
 const KAPPA_MU: f64 = 0.2;
 const THETA_MU: f64 = 1.5;
 const KAPPA_EPS: f64 = 10.0;
+/// The next barrier parameter, no smaller than `mu_final`.
+fn next_mu(mu: f64, mu_final: f64) -> f64 {
+    (KAPPA_MU * mu).min(mu.powf(THETA_MU)).max(mu_final)
+}
+
 /// Multipliers are kept within this factor of μ / s (IPOPT's κ_Σ).
 const KAPPA_SIGMA: f64 = 1e10;
 /// Scale of multipliers beyond which the dual error is measured relative to them (s_max).
@@ -208,16 +213,9 @@ fn point<P: Nlp>(p: &P, state: P::State, rows: Vec<Row>, costs: Vec<Square>, res
     }
 }
 
-fn cost(costs: &[Square]) -> f64 {
-    costs.iter().map(|c| 0.5 * c.weight * c.value * c.value).sum()
-}
-
 /// The largest violation of the program's own rows (not the bounds).
 fn max_violation<S>(pt: &Point<S>) -> f64 {
-    pt.rows[..pt.own]
-        .iter()
-        .map(Row::violation)
-        .fold(0.0, f64::max)
+    sqp::max_violation(&pt.rows[..pt.own])
 }
 
 /// The filter's measures at a point: hard rows' violation θ and the barrier objective φ.
@@ -230,7 +228,7 @@ fn measures<P: Nlp, S>(
     cost_scale: f64,
 ) -> (f64, f64) {
     let mut theta = 0.0;
-    let mut phi = cost_scale * cost(&pt.costs);
+    let mut phi = cost_scale * sqp::cost(&pt.costs);
     for (r, row) in pt.rows.iter().enumerate() {
         let c = row.value;
         match pt.kinds[r] {
@@ -559,7 +557,7 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
             }
             let central = err_mu <= KAPPA_EPS * mu;
             if (holds || central) && mu > settings.mu_final {
-                mu = (KAPPA_MU * mu).min(mu.powf(THETA_MU)).max(settings.mu_final);
+                mu = next_mu(mu, settings.mu_final);
                 filter.clear();
                 continue;
             }
@@ -689,7 +687,7 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
             if !restoring && theta_inf <= settings.tol {
                 damping = settings.damping;
                 if mu > settings.mu_final {
-                    mu = (KAPPA_MU * mu).min(mu.powf(THETA_MU)).max(settings.mu_final);
+                    mu = next_mu(mu, settings.mu_final);
                 } else {
                     status = Status::Infeasible;
                     break;

@@ -203,7 +203,8 @@ fn is_restoring(settings: &Settings, rows: &[Row]) -> bool {
     settings.optimality.is_none() && max_violation(rows) < RESTORE
 }
 
-fn cost(costs: &[Square]) -> f64 {
+/// The costs' value, `Σ ½ w r²`.
+pub(crate) fn cost(costs: &[Square]) -> f64 {
     costs
         .iter()
         .map(|c| 0.5 * c.weight * c.value * c.value)
@@ -233,7 +234,8 @@ fn violation<P: Nlp>(p: &P, rows: &[Row]) -> f64 {
     rows.iter().map(|r| p.row_weight(r) * r.violation()).sum()
 }
 
-fn max_violation(rows: &[Row]) -> f64 {
+/// The largest violation among `rows`.
+pub(crate) fn max_violation(rows: &[Row]) -> f64 {
     rows.iter().map(Row::violation).fold(0.0, f64::max)
 }
 
