@@ -125,7 +125,11 @@ fn soft_ineq(c: f64, eps: f64, rho: f64) -> (f64, f64, f64) {
     let r = c.hypot(eps);
     // (r − c) without cancellation for c ≫ ε.
     let gap = if c > 0.0 { eps * eps / (r + c) } else { r - c };
-    (0.5 * rho * gap, 0.5 * rho * (c / r - 1.0), 0.5 * rho * eps * eps / (r * r * r))
+    (
+        0.5 * rho * gap,
+        0.5 * rho * (c / r - 1.0),
+        0.5 * rho * eps * eps / (r * r * r),
+    )
 }
 
 /// A soft row's penalty at barrier `μ` and weight `ρ`: smoothed over `ε = μ / ρ`, so that
@@ -169,7 +173,13 @@ fn bound_rows<P: Nlp>(p: &P, state: &P::State) -> Vec<Row> {
         .collect()
 }
 
-fn point<P: Nlp>(p: &P, state: P::State, rows: Vec<Row>, costs: Vec<Square>, restoring: bool) -> Point<P::State> {
+fn point<P: Nlp>(
+    p: &P,
+    state: P::State,
+    rows: Vec<Row>,
+    costs: Vec<Square>,
+    restoring: bool,
+) -> Point<P::State> {
     let own = rows.len();
     let mut rows = rows;
     rows.extend(bound_rows(p, &state));
@@ -255,13 +265,10 @@ fn slacks<S>(pt: &Point<S>, duals: &Duals, mu: f64, floor: f64) -> (Vec<f64>, Ve
     let mut z = vec![0.0; pt.rows.len()];
     for (r, key) in pt.keys.iter().enumerate() {
         let Some(key) = key else { continue };
-        let (sr, zr) = duals
-            .get(key)
-            .copied()
-            .unwrap_or_else(|| {
-                let sr = pt.rows[r].value.max(floor);
-                (sr, mu / sr)
-            });
+        let (sr, zr) = duals.get(key).copied().unwrap_or_else(|| {
+            let sr = pt.rows[r].value.max(floor);
+            (sr, mu / sr)
+        });
         s[r] = sr;
         z[r] = zr;
     }
@@ -324,14 +331,13 @@ fn assemble<P: Nlp, S>(
         damping: (0..n).map(|i| damping * p.damping_scale(i)).collect(),
     };
     for sq in &pt.costs {
-        let w = cost_scale * sq.weight;
-        for (k, &(i, ai)) in sq.jac.iter().enumerate() {
-            sys.grad[i] += w * ai * sq.value;
-            for &(j, aj) in &sq.jac[k..] {
-                let (r, c) = if i <= j { (i, j) } else { (j, i) };
-                sys.p.push((r, c, w * ai * aj));
-            }
-        }
+        crate::qp::add_square(
+            &mut sys.p,
+            &mut sys.grad,
+            &sq.jac,
+            sq.value,
+            cost_scale * sq.weight,
+        );
     }
     for (r, row) in pt.rows.iter().enumerate() {
         let c = row.value;
@@ -451,7 +457,12 @@ fn trial_slacks<S, T>(
         .keys
         .iter()
         .enumerate()
-        .filter_map(|(r, k)| Some((k.clone()?, ((s[r] + alpha * ds[r]).max(f64::MIN_POSITIVE), 0.0))))
+        .filter_map(|(r, k)| {
+            Some((
+                k.clone()?,
+                ((s[r] + alpha * ds[r]).max(f64::MIN_POSITIVE), 0.0),
+            ))
+        })
         .collect();
     slacks(trial, &moved, mu, floor).0
 }
@@ -519,11 +530,15 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
             .map(|r| (s[r] * z[r] - mu).abs())
             .fold(0.0, f64::max)
             / dual_scale;
-        let theta_inf = pt.rows.iter().enumerate().fold(0.0f64, |a, (r, row)| match pt.kinds[r] {
-            Kind::Eq => a.max(row.value.abs()),
-            Kind::Ineq => a.max((row.value - s[r]).abs()),
-            _ => a,
-        });
+        let theta_inf = pt
+            .rows
+            .iter()
+            .enumerate()
+            .fold(0.0f64, |a, (r, row)| match pt.kinds[r] {
+                Kind::Eq => a.max(row.value.abs()),
+                Kind::Ineq => a.max((row.value - s[r]).abs()),
+                _ => a,
+            });
         let err_mu = dual_err.max(compl).max(theta_inf);
         let viol = max_violation(&pt);
         if trace {
@@ -536,11 +551,19 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
         if restoring {
             let (_, phi_orig) = measures(p, &pt, &s, mu, rho, 1.0);
             let hard_theta = {
-                let normal = point(p, pt.state.clone(), pt.rows[..pt.own].to_vec(), pt.costs.clone(), false);
+                let normal = point(
+                    p,
+                    pt.state.clone(),
+                    pt.rows[..pt.own].to_vec(),
+                    pt.costs.clone(),
+                    false,
+                );
                 let (sn, _) = slacks(&normal, &duals, mu, floor);
                 measures(p, &normal, &sn, mu, rho, 1.0).0
             };
-            let acceptable = filter.iter().all(|&(tf, pf)| hard_theta < tf || phi_orig < pf);
+            let acceptable = filter
+                .iter()
+                .all(|&(tf, pf)| hard_theta < tf || phi_orig < pf);
             if hard_theta <= 0.9 * theta_restore && acceptable || hard_theta <= settings.tol {
                 restoring = false;
                 pt = point(p, pt.state, pt.rows[..pt.own].to_vec(), pt.costs, false);
@@ -571,12 +594,13 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
         };
         let mut step = unpack(&sys, &pt, &s, &z, mu, &sol);
         if trace {
-            let (i, d) = step
-                .dx
-                .iter()
-                .enumerate()
-                .fold((0, 0.0f64), |a, (i, d)| if d.abs() > a.1 { (i, d.abs()) } else { a });
-            eprintln!("  damping {damping:.1e} largest step {d:.3e} at {i} {}", p.describe_var(i));
+            let (i, d) = step.dx.iter().enumerate().fold((0, 0.0f64), |a, (i, d)| {
+                if d.abs() > a.1 { (i, d.abs()) } else { a }
+            });
+            eprintln!(
+                "  damping {damping:.1e} largest step {d:.3e} at {i} {}",
+                p.describe_var(i)
+            );
         }
         let tau = TAU_MIN.max(1.0 - mu);
         let alpha_max = to_boundary(&pt, &s, &step.ds, tau);
@@ -586,7 +610,10 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
                 .filter(|&r| pt.kinds[r] == Kind::Ineq && step.ds[r] < 0.0)
                 .min_by(|&a, &b| (-s[a] / step.ds[a]).total_cmp(&(-s[b] / step.ds[b])));
             if let Some(r) = r {
-                eprintln!("  boundary {alpha_max:.3e} at {:?} value {:.3e} slack {:.3e} step {:.3e}", pt.rows[r].label, pt.rows[r].value, s[r], step.ds[r]);
+                eprintln!(
+                    "  boundary {alpha_max:.3e} at {:?} value {:.3e} slack {:.3e} step {:.3e}",
+                    pt.rows[r].label, pt.rows[r].value, s[r], step.ds[r]
+                );
             }
         }
         // Filter line search (Wächter and Biegler 2006, algorithm A, steps ).
@@ -605,22 +632,23 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
             };
             0.05 * g
         };
-        let accept = |theta_t: f64, phi_t: f64, alpha: f64, filter: &[(f64, f64)]| -> Option<bool> {
-            if !(theta_t.is_finite() && phi_t.is_finite()) || theta_t > theta_max {
-                return None;
-            }
-            // Restoration minimises its own merit, without the filter of the problem.
-            let filter: &[(f64, f64)] = if restoring { &[] } else { filter };
-            if !filter.iter().all(|&(tf, pf)| theta_t < tf || phi_t < pf) {
-                return None;
-            }
-            if theta <= theta_min && switching(alpha) {
-                // An f-type step: Armijo on φ, the filter unchanged.
-                return (phi_t <= phi + ETA_PHI * alpha * step.dphi).then_some(false);
-            }
-            (theta_t <= (1.0 - GAMMA_THETA) * theta || phi_t <= phi - GAMMA_PHI * theta)
-                .then_some(true)
-        };
+        let accept =
+            |theta_t: f64, phi_t: f64, alpha: f64, filter: &[(f64, f64)]| -> Option<bool> {
+                if !(theta_t.is_finite() && phi_t.is_finite()) || theta_t > theta_max {
+                    return None;
+                }
+                // Restoration minimises its own merit, without the filter of the problem.
+                let filter: &[(f64, f64)] = if restoring { &[] } else { filter };
+                if !filter.iter().all(|&(tf, pf)| theta_t < tf || phi_t < pf) {
+                    return None;
+                }
+                if theta <= theta_min && switching(alpha) {
+                    // An f-type step: Armijo on φ, the filter unchanged.
+                    return (phi_t <= phi + ETA_PHI * alpha * step.dphi).then_some(false);
+                }
+                (theta_t <= (1.0 - GAMMA_THETA) * theta || phi_t <= phi - GAMMA_PHI * theta)
+                    .then_some(true)
+            };
         let mut alpha = alpha_max;
         let mut accepted: Option<(Point<P::State>, Vec<f64>, f64, bool)> = None;
         let mut first = true;
@@ -732,7 +760,10 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
             let Some(key) = key else { continue };
             let sr = st[r];
             let zr = moved.get(key).copied().unwrap_or(mu / sr);
-            next.insert(key.clone(), (sr, zr.clamp(mu / (KAPPA_SIGMA * sr), KAPPA_SIGMA * mu / sr)));
+            next.insert(
+                key.clone(),
+                (sr, zr.clamp(mu / (KAPPA_SIGMA * sr), KAPPA_SIGMA * mu / sr)),
+            );
         }
         duals = next;
         lambda = step.lambda;
@@ -823,11 +854,18 @@ mod tests {
         for k in 0..12 {
             let a = k as f64 * std::f64::consts::TAU / 12.0;
             let r = 0.3 + 0.25 * k as f64;
-            let out = solve(&Circle, vec![r * a.cos(), r * a.sin()], &Settings::default());
+            let out = solve(
+                &Circle,
+                vec![r * a.cos(), r * a.sin()],
+                &Settings::default(),
+            );
             let (x, y) = (out.state[0], out.state[1]);
             assert_eq!(out.status, Status::Feasible, "start {k}: {x} {y}");
             let tol = Settings::default().tol;
-            assert!((x * x + y * y - 1.0).abs() <= tol, "start {k}: off the circle");
+            assert!(
+                (x * x + y * y - 1.0).abs() <= tol,
+                "start {k}: off the circle"
+            );
             assert!(x <= 0.5 + tol && y >= -2.0 - tol, "start {k}: bound broken");
             let at_min = (x - opt.0).abs() <= 10.0 * tol && (y.abs() - opt.1).abs() <= 10.0 * tol;
             assert!(at_min, "start {k}: ({x}, {y}) is no local minimum");
@@ -845,8 +883,14 @@ mod tests {
                 let (_, d1, d2) = f(c, mu, rho);
                 let fd1 = (f(c + h, mu, rho).0 - f(c - h, mu, rho).0) / (2.0 * h);
                 let fd2 = (f(c + h, mu, rho).1 - f(c - h, mu, rho).1) / (2.0 * h);
-                assert!((d1 - fd1).abs() <= 1e-5 * (1.0 + d1.abs()), "c {c}: ψ' {d1} fd {fd1}");
-                assert!((d2 - fd2).abs() <= 1e-4 * (1.0 + d2.abs()), "c {c}: ψ'' {d2} fd {fd2}");
+                assert!(
+                    (d1 - fd1).abs() <= 1e-5 * (1.0 + d1.abs()),
+                    "c {c}: ψ' {d1} fd {fd1}"
+                );
+                assert!(
+                    (d2 - fd2).abs() <= 1e-4 * (1.0 + d2.abs()),
+                    "c {c}: ψ'' {d2} fd {fd2}"
+                );
                 assert!(d2 > 0.0, "ψ is strictly convex");
             }
         }

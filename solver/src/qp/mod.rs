@@ -52,6 +52,25 @@ pub struct Qp {
     active_set: bool,
 }
 
+/// Adds `½ w (r + a·x)²`'s Gauss–Newton terms to the upper-triangle triplets `p` and the
+/// linear cost `c` (its constant dropped).
+pub(crate) fn add_square(
+    p: &mut Vec<(usize, usize, f64)>,
+    c: &mut [f64],
+    a: &[(usize, f64)],
+    r: f64,
+    w: f64,
+) {
+    for (k, &(i, ai)) in a.iter().enumerate() {
+        c[i] += w * ai * r;
+        // P is stored as its upper triangle: each unordered pair once.
+        for &(j, aj) in &a[k..] {
+            let (lo, hi) = if i <= j { (i, j) } else { (j, i) };
+            p.push((lo, hi, w * ai * aj));
+        }
+    }
+}
+
 impl Qp {
     /// An empty QP over `n` variables.
     pub fn new(n: usize) -> Self {
@@ -110,13 +129,7 @@ impl Qp {
 
     /// Adds the least-squares term ½ w (a·x + r)² to the cost. `a` holds distinct indices.
     pub fn add_square(&mut self, a: &[(usize, f64)], r: f64, w: f64) {
-        for (k, &(i, ai)) in a.iter().enumerate() {
-            self.c[i] += w * ai * r;
-            // P is stored as its upper triangle: each unordered pair once.
-            for &(j, aj) in &a[k..] {
-                self.add_p(i, j, w * ai * aj);
-            }
-        }
+        add_square(&mut self.p, &mut self.c, a, r, w);
     }
 
     /// Adds the equality row `a·x = b`.
