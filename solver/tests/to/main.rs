@@ -2,6 +2,10 @@
 //! against the reported contact forces and gravity, forces inside their cones, contacts that
 //! stay put through their phases, joint limits, the 50 Hz frames.
 
+#[path = "../common/reference.rs"]
+mod reference;
+mod turn;
+
 use std::path::PathBuf;
 
 use robots::spatial::{Se3, Vec3};
@@ -486,6 +490,99 @@ fn a_step_converges_by_the_interior_point_and_its_physics_holds() {
         method: solver::to::Method::InteriorPoint,
         ..Settings::default()
     });
+}
+
+/// The kinematic check's and the TO's verdicts on `plan` in `t`'s room and in the room turned
+/// by each of `turns`: what differs (the verdicts, or a cost off by more than 1 % of the room
+/// as written's; the polish stops where a tenth of a percent is left to gain).
+fn frame_differences(t: &Task, plan: &ContactPlan, turns: &[turn::Turn]) -> Vec<String> {
+    let model = robots::g1::model();
+    let ik_settings = solver::ik::Settings::default();
+    let settings = Settings {
+        method: solver::to::Method::InteriorPoint,
+        ..Settings::default()
+    };
+    let verdict = |t: &Task, plan: &ContactPlan| {
+        let ik = solver::ik::check(&t.scene, &model, plan, &ik_settings);
+        let to = ik.feasible.then(|| {
+            solver::to::optimize(&t.scene, &model, plan, &t.goal().targets, &ik, &settings)
+                .expect("the TO starts")
+        });
+        (ik.feasible, to)
+    };
+    let (feasible, to) = verdict(t, plan);
+    let mut out = Vec::new();
+    for turn in turns {
+        let turned = Task {
+            scene: turn.scene(&t.scene),
+            ..t.clone()
+        };
+        let turned_plan = turn.plan(&t.scene, plan);
+        let (feasible_t, to_t) = verdict(&turned, &turned_plan);
+        if feasible_t != feasible {
+            out.push(format!(
+                "{} turned {turn:?}: the check's verdict {feasible_t}",
+                t.id
+            ));
+        }
+        let (Some(a), Some(b)) = (&to, &to_t) else {
+            continue;
+        };
+        eprintln!(
+            "{} turned {turn:?}: converged {} / {}, cost {:.5} / {:.5}, iterations {} / {}",
+            t.id, a.converged, b.converged, a.cost, b.cost, a.iterations, b.iterations
+        );
+        if b.converged != a.converged {
+            out.push(format!(
+                "{} turned {turn:?}: converged {}: {}",
+                t.id, b.converged, b.feedback
+            ));
+        } else if (b.cost - a.cost).abs() > 0.01 * a.cost.abs() {
+            out.push(format!(
+                "{} turned {turn:?}: cost {} against {}",
+                t.id, b.cost, a.cost
+            ));
+        }
+    }
+    out
+}
+
+/// Turns by half and quarter turns with shifts of a few metres (the rooms are a few metres
+/// across), and the identity shifted.
+fn turns() -> Vec<turn::Turn> {
+    [
+        (2, [2.0, 1.5]),
+        (1, [-1.0, 3.0]),
+        (3, [0.5, -2.5]),
+        (0, [3.0, 3.0]),
+    ]
+    .into_iter()
+    .map(|(quarters, shift)| turn::Turn { quarters, shift })
+    .collect()
+}
+
+/// PPP2's first step in its room and turned: the same verdict and cost (the default set
+/// keeps one plan; the ignored test takes every reference plan).
+#[test]
+fn a_step_is_the_same_in_a_turned_and_shifted_room() {
+    let t = task("parkour_pick_place_2/default/place_box_on_table");
+    let p = plan(&t, "parkour_pick_place_2.py", 3);
+    let differences = frame_differences(&t, &p, &turns()[..2]);
+    assert!(differences.is_empty(), "{differences:#?}");
+}
+
+/// The first five modes of each reference plan (steps, grasps, lifts), turned and shifted.
+#[test]
+#[ignore = "slow: 8 plans × 5 rooms of 5-mode TOs, minutes in the test build, run by bench/slow-tests"]
+fn every_reference_plan_is_the_same_in_turned_and_shifted_rooms() {
+    let differences: Vec<String> = reference::PLANS
+        .iter()
+        .flat_map(|&(id, file)| {
+            let t = task(id);
+            frame_differences(&t, &plan(&t, file, 5), &turns())
+        })
+        .collect();
+    assert!(differences.is_empty(), "{differences:#?}");
 }
 
 fn step_with(settings: &Settings) {
