@@ -571,6 +571,16 @@ fn trace_families<S>(pt: &Point<S>) {
     }
 }
 
+/// A trial the line search accepted: the point, its slacks, its step length, whether it
+/// augments the filter, and the slack steps it took (a correction's or the step's).
+struct Accepted<S> {
+    trial: Point<S>,
+    slacks: Vec<Slack>,
+    alpha: f64,
+    augment: bool,
+    ds: Vec<Slack>,
+}
+
 /// A feasible iterate at the smallest barrier, its own rows and its cost.
 struct Best<S> {
     state: S,
@@ -803,9 +813,7 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
                     .then_some(true)
             };
         let mut alpha = alpha_max;
-        // The accepted trial, its slacks, its step length, whether it augments the filter,
-        // and the slack steps it took (a correction's or the step's).
-        let mut accepted: Option<(Point<P::State>, Vec<Slack>, f64, bool, Vec<Slack>)> = None;
+        let mut accepted: Option<Accepted<P::State>> = None;
         let mut first = true;
         // The point `a` along a step, its slacks and its filter measures.
         let at = |dx: &[f64], ds: &[Slack], a: f64| {
@@ -820,7 +828,13 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
                 eprintln!("  alpha {alpha:.3e}: theta {theta_t:.3e} phi {phi_t:.5e}");
             }
             if let Some(augment) = accept(theta_t, phi_t, alpha, &filter) {
-                accepted = Some((trial, st, alpha, augment, step.ds.clone()));
+                accepted = Some(Accepted {
+                    trial,
+                    slacks: st,
+                    alpha,
+                    augment,
+                    ds: step.ds.clone(),
+                });
                 break;
             }
             // A second-order correction of the full step, where the hard rows' curvature
@@ -848,7 +862,13 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
                         eprintln!("  second-order correction: theta {theta_t:.3e} phi {phi_t:.5e}");
                     }
                     if let Some(augment) = accept(theta_t, phi_t, alpha, &filter) {
-                        accepted = Some((trial, st, a_soc, augment, soc.ds));
+                        accepted = Some(Accepted {
+                            trial,
+                            slacks: st,
+                            alpha: a_soc,
+                            augment,
+                            ds: soc.ds,
+                        });
                         break;
                     }
                 }
@@ -856,7 +876,14 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
             first = false;
             alpha *= 0.5;
         }
-        let Some((trial, st, alpha, augment, ds)) = accepted else {
+        let Some(Accepted {
+            trial,
+            slacks: st,
+            alpha,
+            augment,
+            ds,
+        }) = accepted
+        else {
             // No acceptable point along the step: the model did not hold over it. Damp
             // harder and take the step again from here, as a trust region shrinks; only a
             // step the damping cannot make acceptable sends the solve to restoration.
