@@ -134,6 +134,12 @@ impl Default for Settings {
             // adapts from there.
             nlp: nlp::Settings {
                 damping: 1.0,
+                // An elastic row (a collision distance) is met only when its price per metre
+                // exceeds its multiplier: a whole plan's cost is of order 10 (jerk) and a
+                // centimetre of clearance can move it by that much, so multipliers reach 1e3;
+                // the price sits ten times above. At 1e3 PPP2's whole plan stalled 80
+                // iterations with a box 1.6 cm into a shin.
+                rho: 1e4,
                 ..nlp::Settings::default()
             },
             sqp: sqp::Settings {
