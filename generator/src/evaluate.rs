@@ -76,6 +76,8 @@ pub struct Evaluator {
     ik: solver::ik::Settings,
     to: solver::to::Settings,
     keep: Option<Kept>,
+    /// Check modes 0..=K only, without the goal gate and without the TO.
+    upto: Option<usize>,
 }
 
 /// Stack of the in-process evaluation thread (the parser recurses with nesting).
@@ -95,12 +97,20 @@ impl Evaluator {
             ik: solver::ik::Settings::default(),
             to: solver::to::Settings::default(),
             keep: None,
+            upto: None,
         }
     }
 
     /// Keeps the outcome of every valid program in `keep`.
     pub fn keeping(mut self, keep: Kept) -> Self {
         self.keep = Some(keep);
+        self
+    }
+
+    /// Checks modes 0..=K only (`check --upto K`): the kinematic check runs whether or not the
+    /// plan reaches the goal, and the TO does not run.
+    pub fn upto(mut self, upto: Option<usize>) -> Self {
+        self.upto = upto;
         self
     }
 
@@ -171,13 +181,13 @@ impl Evaluator {
         let rules = t1.elapsed();
         let t2 = Instant::now();
         let (eval, ik) = match &self.model {
-            Some(m) => score_ik(&self.task, m, eval, &self.ik),
+            Some(m) => score_ik(&self.task, m, eval, &self.ik, self.upto),
             None => (eval, None),
         };
         let ik_time = ik.as_ref().map(|_| t2.elapsed());
         let t3 = Instant::now();
         let (eval, to) = match (&self.model, &ik) {
-            (Some(m), Some(r)) if self.stage == Stage::To => {
+            (Some(m), Some(r)) if self.stage == Stage::To && self.upto.is_none() => {
                 score_to(&self.task, m, eval, r, &self.to)
             }
             _ => (eval, None),

@@ -69,6 +69,10 @@ enum Command {
         /// to this JSON file; each knot's `config` is a `robot fk --q` file.
         #[arg(long, value_name = "FILE.json")]
         knots: Option<PathBuf>,
+        /// With `--stage ik`: check modes 0..K only, whether or not the plan reaches the goal
+        /// (the later modes still guide where a walk heads).
+        #[arg(long, value_name = "K")]
+        upto: Option<usize>,
     },
     /// Search for plans of a task: LLM-guided evolution of plan programs.
     Search {
@@ -451,7 +455,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             stage,
             json,
             knots,
-        } => cmd_check(&task(&lib, &t)?, &program, stage, json, knots.as_deref()),
+            upto,
+        } => cmd_check(
+            &task(&lib, &t)?,
+            &program,
+            stage,
+            json,
+            (knots.as_deref(), upto),
+        ),
         Command::Search {
             task: t,
             search,
@@ -657,19 +668,41 @@ fn cmd_check(
     path: &Path,
     stage: StageArg,
     json: bool,
-    knots: Option<&Path>,
+    (knots, upto): (Option<&Path>, Option<usize>),
 ) -> anyhow::Result<()> {
     if knots.is_some() && stage == StageArg::Rules {
         return Err(bad(
             "--knots needs --stage ik or to: the knots are the kinematic check's solution",
         ));
     }
+    if upto.is_some() && stage != StageArg::Ik {
+        return Err(bad(
+            "--upto needs --stage ik: it runs the kinematic check on modes 0..K (the TO needs the whole plan)",
+        ));
+    }
     let t0 = Instant::now();
     let src = read_program(path)?;
-    let evaluator = Evaluator::new(task.clone(), stage.into(), Runner::Sandbox(worker()?));
-    let out = evaluator.evaluate_run(|| src.and_then(|s| evaluator.run(&s)));
+    let evaluator =
+        Evaluator::new(task.clone(), stage.into(), Runner::Sandbox(worker()?)).upto(upto);
+    let t_run = Instant::now();
+    let run = src.and_then(|s| evaluator.run(&s));
+    let program_time = t_run.elapsed();
+    // K is checked against the plan the program built, before any solve.
+    if let (Some(k), Ok(plan)) = (upto, &run)
+        && k >= plan.len()
+    {
+        return Err(bad(format!(
+            "--upto {k}: the plan has {} modes, so K must be 0..{} (mode 0 is the scene's initial state)",
+            plan.len(),
+            plan.len().saturating_sub(1)
+        )));
+    }
+    let out = evaluator.evaluate_run(|| run);
     let (ev, ik, to, model) = (out.eval, out.ik, out.to, evaluator.model());
-    let t = out.timing;
+    let t = generator::evaluate::Timing {
+        program: program_time,
+        ..out.timing
+    };
     if let Some(file) = knots {
         // No knots when the check never ran (the plan stopped at an earlier band): an empty
         // list says so rather than a missing file.
@@ -685,6 +718,7 @@ fn cmd_check(
             "{}",
             json!({
                 "task": task.id.to_string(),
+                "upto": upto,
                 "score": ev.score,
                 "band": ev.band.name(),
                 "goal_progress": ev.goal_progress,

@@ -162,19 +162,24 @@ pub fn score_rules(task: &Task, run: Result<ContactPlan, ProgramError>) -> Evalu
 }
 
 /// Runs the kinematic check on an evaluation that reached the goal (all channels matched) and
-/// scores it in the ik band: `1 + K̂/K`, 2 when the whole plan is feasible. Evaluations that
-/// stopped earlier are returned unchanged, with no report.
+/// scores it in the ik band: `1 + K̂/K`, 2 when the whole plan is feasible. With `upto` K, it
+/// checks modes 0..K only and runs on any plan that passed the static rules (no goal gate).
+/// Evaluations that stopped earlier are returned unchanged, with no report.
 pub fn score_ik(
     task: &Task,
     model: &robots::Model,
     ev: Evaluation,
     settings: &solver::ik::Settings,
+    upto: Option<usize>,
 ) -> (Evaluation, Option<solver::ik::Report>) {
-    let reached = ev.band == Band::Goal && ev.goal_progress == Some(1.0);
+    let reached = ev.band == Band::Goal && (upto.is_some() || ev.goal_progress == Some(1.0));
     let Some(plan) = ev.plan.as_ref().filter(|_| reached) else {
         return (ev, None);
     };
-    let report = solver::ik::check(&task.scene, model, plan, settings);
+    let report = match upto {
+        Some(k) => solver::ik::check_upto(&task.scene, model, plan, k, settings),
+        None => solver::ik::check(&task.scene, model, plan, settings),
+    };
     let score = 1.0 + report.prefix as f64 / report.modes.max(1) as f64;
     let feedback = if report.feasible {
         format!(
@@ -379,7 +384,7 @@ mod tests {
             &task,
             evaluate(&task.scene, &src, &Limits::default()).map(|(p, _)| p),
         );
-        let (ev, ik) = score_ik(&task, &model, ev, &solver::ik::Settings::default());
+        let (ev, ik) = score_ik(&task, &model, ev, &solver::ik::Settings::default(), None);
         let ik = ik.expect("the check ran");
         assert!(ik.feasible, "{}", ev.feedback);
         // One SQP iteration leaves the rows violated.

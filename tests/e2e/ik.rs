@@ -225,3 +225,92 @@ fn knots_without_the_ik_stage_is_bad_input_and_writes_nothing() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--knots needs --stage ik"));
     assert!(!file.exists());
 }
+
+/// `--upto K` checks modes 0..K alone, with the JSON shape of the whole check: on the plan
+/// that fails at mode 9 (placing on table_tall from the floor), modes 0..8 are feasible and
+/// modes 0..9 fail at mode 9, the mode the whole check names.
+#[test]
+fn upto_checks_the_prefix_and_agrees_with_the_whole_check() {
+    let file = "parkour_pick_place_2_from_floor.py";
+    let whole = check_ik(file);
+    let k = whole["ik"]["failed_mode"].as_u64().expect("the plan fails");
+    let before = check_ik_with(file, &["--upto", &(k - 1).to_string()]);
+    let ik = &before["ik"];
+    assert_eq!(before["upto"].as_u64(), Some(k - 1));
+    assert_eq!(
+        (
+            ik["feasible"].as_bool(),
+            ik["modes"].as_u64(),
+            ik["prefix"].as_u64()
+        ),
+        (Some(true), Some(k), Some(k)),
+        "{ik}"
+    );
+    assert!(ik["failed_mode"].is_null() && ik["cause"].is_null());
+    assert_eq!(
+        (before["band"].as_str(), before["score"].as_f64()),
+        (Some("ik"), Some(2.0))
+    );
+    // The knots of modes 0..k-1 only: a switch per boundary and an interior knot per mode.
+    assert_eq!(ik["knots"].as_u64(), Some(2 * k - 1));
+    let at = check_ik_with(file, &["--upto", &k.to_string()]);
+    let ik = &at["ik"];
+    assert_eq!(
+        (
+            ik["feasible"].as_bool(),
+            ik["modes"].as_u64(),
+            ik["failed_mode"].as_u64(),
+            ik["prefix"].as_u64()
+        ),
+        (Some(false), Some(k + 1), Some(k), Some(k)),
+        "{ik}"
+    );
+    assert_eq!(ik["cause"]["channel"], whole["ik"]["cause"]["channel"]);
+}
+
+/// Without the goal gate: the climb that leaves the box behind stops in the goal band, yet
+/// `--upto 0` runs the kinematic check on its initial mode.
+#[test]
+fn upto_runs_the_check_on_a_plan_that_misses_the_goal() {
+    let v = check_task(
+        "climb_table_box/default/on_table_with_box",
+        "climb_table_box_without_box.py",
+        &["--upto", "0"],
+    );
+    assert_eq!(v["band"], "ik", "{v}");
+    assert_eq!(
+        (v["ik"]["feasible"].as_bool(), v["ik"]["modes"].as_u64()),
+        (Some(true), Some(1)),
+        "{v}"
+    );
+    // The goal progress is still the whole plan's.
+    assert!((v["goal_progress"].as_f64().unwrap() - 2.0 / 3.0).abs() < 1e-12);
+}
+
+/// K past the plan's last mode, or `--upto` without the kinematic stage, is bad input: exit 2
+/// with a message naming the flag, and no verdict on stdout.
+#[test]
+fn upto_out_of_range_or_without_the_ik_stage_is_bad_input() {
+    let p = fixture("parkour_pick_place_2.py");
+    let p = p.to_str().unwrap();
+    for (args, says) in [
+        (
+            vec!["check", PPP2, p, "--stage", "ik", "--upto", "17", "--json"],
+            "--upto 17: the plan has 17 modes",
+        ),
+        (
+            vec!["check", PPP2, p, "--upto", "3", "--json"],
+            "--upto needs --stage ik",
+        ),
+        (
+            vec!["check", PPP2, p, "--stage", "to", "--upto", "3"],
+            "--upto needs --stage ik",
+        ),
+    ] {
+        let out = motiondisco(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(out.stdout.is_empty(), "{args:?}");
+    }
+}

@@ -83,6 +83,7 @@ pub struct Report {
     pub solve_time: f64,
 }
 
+#[derive(Clone)]
 struct Attempt {
     status: Status,
     state: State,
@@ -222,6 +223,29 @@ pub fn check(scene: &Scene, model: &Model, plan: &ContactPlan, settings: &Settin
     check_with(scene, model, plan, settings, &Weights::default())
 }
 
+/// Checks modes `0..=upto` of `plan` only (`check --upto K`): the later modes still guide the
+/// guess (where a trailing walk heads) but are not solved. An `upto` past the last mode checks
+/// the whole plan. Its verdict on a prefix is the whole check's: when [`check`] fails at mode
+/// k, `check_upto(k - 1)` is feasible and `check_upto(k)` is not (see [`verdict`]).
+pub fn check_upto(
+    scene: &Scene,
+    model: &Model,
+    plan: &ContactPlan,
+    upto: usize,
+    settings: &Settings,
+) -> Report {
+    let n = upto.saturating_add(1).min(plan.modes.len());
+    let mut r = verdict(scene, model, plan, n, (settings, &Weights::default()));
+    if r.feasible && n < plan.modes.len() {
+        r.feedback = format!(
+            "Modes 0..{} (of {}) are kinematically feasible; the later modes were not checked.",
+            n - 1,
+            plan.modes.len()
+        );
+    }
+    r
+}
+
 /// [`check`] with other weights and margins than the defaults. The balanced check (with
 /// [`Weights::balance`]), the TO's start, keeps the whole-plan solve without the sequential
 /// pass: the TO's figures were measured from its knots.
@@ -232,13 +256,23 @@ pub fn check_with(
     settings: &Settings,
     weights: &Weights,
 ) -> Report {
-    check_by(
-        scene,
-        model,
-        plan,
-        (settings, weights),
-        weights.balance.is_none(),
-    )
+    match weights.balance {
+        None => verdict(scene, model, plan, plan.modes.len(), (settings, weights)),
+        Some(_) => check_by(scene, model, plan, (settings, weights), false),
+    }
+}
+
+/// The check as it was before the prefix verdict ([`verdict`]): the sequential pass over the
+/// whole plan, else bisection over prefixes warm-started from the feasible ones. Kept for the
+/// bench's old-against-new figures; its failing mode may be one whose prefix a fresh check
+/// finds feasible.
+pub fn check_by_bisection(
+    scene: &Scene,
+    model: &Model,
+    plan: &ContactPlan,
+    settings: &Settings,
+) -> Report {
+    check_by(scene, model, plan, (settings, &Weights::default()), true)
 }
 
 /// [`check`] by the whole-plan solve alone, without the sequential pass first: the knots
@@ -263,8 +297,54 @@ fn check_by(
     let t0 = Instant::now();
     let k = plan.modes.len();
     let mut work = Work::default();
+    match search(scene, model, plan, k, settings, pass, &mut work) {
+        Searched::Feasible(a) => feasible_report(scene, &a, k, work, t0),
+        Searched::Infeasible {
+            lo,
+            hi,
+            failing,
+            best,
+            ..
+        } => infeasible_report(
+            (scene, model, plan),
+            (k, lo, hi),
+            &failing,
+            best.as_ref(),
+            work,
+            t0,
+        ),
+    }
+}
+
+/// What [`search`] found on a prefix.
+enum Searched {
+    /// A feasible solve of the prefix.
+    Feasible(Attempt),
+    /// Modes `0..lo` feasible (solved by `best`), `0..hi` = `0..lo + 1` not (the `failing`
+    /// solve); `whole` is the solve of the whole prefix from the guess.
+    Infeasible {
+        lo: usize,
+        hi: usize,
+        failing: Attempt,
+        best: Option<Attempt>,
+        whole: Attempt,
+    },
+}
+
+/// The first `k` modes of `plan`, by the sequential pass first when `pass`, else by the
+/// whole-prefix solve alone; when that fails, bisection over shorter prefixes, each probe
+/// warm-started from the longest feasible one and from the guess. Its work is added to `work`.
+fn search(
+    scene: &Scene,
+    model: &Model,
+    plan: &ContactPlan,
+    k: usize,
+    settings: (&Settings, &Weights),
+    pass: bool,
+    work: &mut Work,
+) -> Searched {
     let found = pass
-        .then(|| sequential_attempt(scene, model, plan, settings, &mut work))
+        .then(|| sequential_attempt(scene, model, plan, k, settings, work))
         .flatten();
     let full = match found {
         Some(a) => a,
@@ -274,29 +354,15 @@ fn check_by(
             full
         }
     };
-    let feasible = |a: &Attempt, work: Work| Report {
-        feasible: true,
-        modes: k,
-        prefix: k,
-        failed_mode: None,
-        failed_transition: false,
-        cause: None,
-        feedback: format!("The full contact sequence is kinematically feasible ({k} modes)."),
-        knots: knots_out(scene, a),
-        phases: a.state.phase.clone(),
-        iterations: work.iterations,
-        factorisations: work.factorisations,
-        solves: work.solves,
-        solve_time: t0.elapsed().as_secs_f64(),
-    };
     if full.status == Status::Feasible {
-        return feasible(&full, work);
+        return Searched::Feasible(full);
     }
     // Bisection over prefix lengths: lo feasible (0 = none known), hi infeasible. The failed
     // solve's iterate is a poor start for a probe (it traded contacts away to reduce
     // violation), so probes start from the guess or from the feasible shorter prefix.
     let (mut lo, mut hi) = (0usize, k);
     let mut best_feasible: Option<Attempt> = None;
+    let whole = full.clone();
     let mut failing = full;
     // The feasible prefix the failing probe was warm-started from, if any.
     let mut failing_from: Option<usize> = None;
@@ -342,14 +408,52 @@ fn check_by(
         }
         failing_from = None;
         if hi == k {
-            return feasible(&a, work);
+            return Searched::Feasible(a);
         }
         lo = hi;
         best_feasible = Some(a);
         hi = k;
     }
+    Searched::Infeasible {
+        lo,
+        hi,
+        failing,
+        best: best_feasible,
+        whole,
+    }
+}
+
+/// The report of a feasible solve `a` of the first `k` modes.
+fn feasible_report(scene: &Scene, a: &Attempt, k: usize, work: Work, t0: Instant) -> Report {
+    Report {
+        feasible: true,
+        modes: k,
+        prefix: k,
+        failed_mode: None,
+        failed_transition: false,
+        cause: None,
+        feedback: format!("The full contact sequence is kinematically feasible ({k} modes)."),
+        knots: knots_out(scene, a),
+        phases: a.state.phase.clone(),
+        iterations: work.iterations,
+        factorisations: work.factorisations,
+        solves: work.solves,
+        solve_time: t0.elapsed().as_secs_f64(),
+    }
+}
+
+/// The report of a check of `k` modes whose first `lo` modes are feasible (solved by `best`)
+/// and whose first `hi` = `lo + 1` are not (the `failing` solve): mode `lo` fails.
+fn infeasible_report(
+    (scene, model, plan): (&Scene, &Model, &ContactPlan),
+    (k, lo, hi): (usize, usize, usize),
+    failing: &Attempt,
+    best: Option<&Attempt>,
+    work: Work,
+    t0: Instant,
+) -> Report {
     let failed = hi - 1;
-    let (cause, transition) = cause_of(scene, model, &plan.modes, &failing, failed);
+    let (cause, transition) = cause_of(scene, model, &plan.modes, failing, failed);
     let mut feedback =
         format!("IK infeasible at mode {failed} (of {k}); mode 0 is the scene's initial state.");
     let at = if transition {
@@ -370,14 +474,8 @@ fn check_by(
         failed_transition: transition,
         cause: Some(cause),
         feedback,
-        knots: best_feasible
-            .as_ref()
-            .map(|a| knots_out(scene, a))
-            .unwrap_or_default(),
-        phases: best_feasible
-            .as_ref()
-            .map(|a| a.state.phase.clone())
-            .unwrap_or_default(),
+        knots: best.map(|a| knots_out(scene, a)).unwrap_or_default(),
+        phases: best.map(|a| a.state.phase.clone()).unwrap_or_default(),
         iterations: work.iterations,
         factorisations: work.factorisations,
         solves: work.solves,
@@ -385,16 +483,90 @@ fn check_by(
     }
 }
 
-/// The whole plan by the sequential pass ([`sequential::pass`]) from the guess, when the
-/// pass meets every knot; its work is added to `work` either way.
+/// The verdict on the first `n` modes of `plan`. A prefix is feasible when [`search`] finds
+/// it so, searched on its own from scratch: that verdict depends on the prefix's length only,
+/// never on what was solved before, so the failing mode k reported has modes `0..k` infeasible
+/// and `0..k-1` feasible by the very search [`check_upto`] runs on them (the check of a prefix
+/// agrees with the whole check). The whole search's own failing mode is not that: its probes
+/// start from the feasible prefixes it happened to find, and a probe that misses from there
+/// puts the failure early. The prefixes probed here start where the last failing search
+/// stopped (its failing mode, then the mode before), then bisect.
+fn verdict(
+    scene: &Scene,
+    model: &Model,
+    plan: &ContactPlan,
+    n: usize,
+    settings: (&Settings, &Weights),
+) -> Report {
+    let t0 = Instant::now();
+    let mut work = Work::default();
+    let (mut hint, mut failing) = match search(scene, model, plan, n, settings, true, &mut work) {
+        Searched::Feasible(a) => return feasible_report(scene, &a, n, work, t0),
+        Searched::Infeasible {
+            hi, failing, whole, ..
+        } => (hi - 1, (hi, failing, whole)),
+    };
+    // lo modes feasible (0: none), hi modes infeasible.
+    let (mut lo, mut hi) = (0usize, n);
+    let mut best: Option<Attempt> = None;
+    while hi - lo > 1 {
+        let within = |m: usize| lo < m && m < hi;
+        let mid = if within(hint + 1) {
+            hint + 1
+        } else if within(hint) {
+            hint
+        } else {
+            (lo + hi) / 2
+        };
+        match search(scene, model, plan, mid, settings, true, &mut work) {
+            Searched::Feasible(a) => {
+                lo = mid;
+                best = Some(a);
+            }
+            Searched::Infeasible {
+                hi: h,
+                failing: f,
+                whole,
+                ..
+            } => {
+                hi = mid;
+                hint = h - 1;
+                failing = (h, f, whole);
+            }
+        }
+    }
+    // The cause is read from the search of the first hi modes: from its failing solve when
+    // that was of all hi modes (failing at mode hi - 1) and from its solve of them all, the
+    // first that leaves a contact the failing mode makes violated (the change the plan asked
+    // for), else the first.
+    let (h, f, whole) = failing;
+    let mut from: Vec<Attempt> = if h == hi { vec![f, whole] } else { vec![whole] };
+    let pick = from
+        .iter()
+        .position(|a| a.rows.iter().any(|r| violated_made(a, r, hi - 1)))
+        .unwrap_or(0);
+    let cause_from = from.swap_remove(pick);
+    infeasible_report(
+        (scene, model, plan),
+        (n, lo, hi),
+        &cause_from,
+        best.as_ref(),
+        work,
+        t0,
+    )
+}
+
+/// The first `k` modes of `plan` by the sequential pass ([`sequential::pass`]) from the
+/// guess, when the pass meets every knot; its work is added to `work` either way.
 fn sequential_attempt(
     scene: &Scene,
     model: &Model,
     plan: &ContactPlan,
+    k: usize,
     (settings, weights): (&Settings, &Weights),
     work: &mut Work,
 ) -> Option<Attempt> {
-    let layout = plan::layout(&plan.modes);
+    let layout = plan::layout(&plan.modes[..k]);
     let problem = Problem::new(scene, model, layout.clone(), weights.clone());
     let start = guess::warm_start_with(&problem, plan, true);
     let pass = sequential::pass(&problem, plan, start, settings);
@@ -481,14 +653,8 @@ fn cause_of(
     // Which of the mode's rows carries the violation is the local solver's choice (it may
     // let go of the held box rather than leave the box off the table), so the contact the
     // mode makes is named first: that is the change the plan asked for.
-    let tol = Settings::default().tol;
-    let in_mode = |r: &&Row| a.layout.knots[r.label.knot].mode == failed && r.violation() > tol;
-    let made = |r: &&Row| {
-        in_mode(r)
-            && r.label
-                .channel
-                .is_some_and(|c| a.layout.changes_at(r.label.knot, c))
-    };
+    let in_mode = |r: &&Row| violated_in_mode(a, r, failed);
+    let made = |r: &&Row| violated_made(a, r, failed);
     let worst = |it: &mut dyn Iterator<Item = &Row>| {
         it.filter(|r| r.violation() > 0.0)
             .max_by(|x, y| x.violation().total_cmp(&y.violation()))
@@ -544,7 +710,7 @@ fn cause_of(
         What::Orientation => (
             "orientation",
             format!(
-                "{ch} cannot lie flat against {feat}: off by {:.0} degrees",
+                "{ch} cannot lie flat against {feat}: off by {:.1} degrees",
                 amount.clamp(0.0, 1.0).asin().to_degrees()
             ),
             None,
@@ -610,6 +776,19 @@ fn cause_of(
         },
         transition,
     )
+}
+
+/// Whether row `r` of solve `a` is of mode `failed` and violated.
+fn violated_in_mode(a: &Attempt, r: &Row, failed: usize) -> bool {
+    a.layout.knots[r.label.knot].mode == failed && r.violation() > Settings::default().tol
+}
+
+/// Whether row `r` of solve `a` is of a contact that mode `failed` makes, and violated.
+fn violated_made(a: &Attempt, r: &Row, failed: usize) -> bool {
+    violated_in_mode(a, r, failed)
+        && r.label
+            .channel
+            .is_some_and(|c| a.layout.changes_at(r.label.knot, c))
 }
 
 /// Height of feature `env_id`'s top above the other sole's support in mode `k`.

@@ -771,3 +771,205 @@ fn the_balanced_start_keeps_the_com_over_the_support_where_the_check_does_not() 
     // And the balanced knots keep every contact, limit and clearance the check does.
     verify(id, &plan, &b);
 }
+
+/// The reference plans (kinematically feasible on their default scenes), by task.
+const REFERENCE: [(&str, &str); 8] = [
+    ("banana/default/grasp_banana", "banana.py"),
+    ("box_stacking/default/stack_three", "box_stacking.py"),
+    (
+        "climb_table_box/default/on_table_with_box",
+        "climb_table_box.py",
+    ),
+    (
+        "long_distance_pick_place/default/box_on_far_table",
+        "long_distance_pick_place.py",
+    ),
+    (
+        "move_through_clutter/default/reach_exit",
+        "move_through_clutter.py",
+    ),
+    (
+        "parkour_pick_place_1/default/box_on_platform",
+        "parkour_pick_place_1.py",
+    ),
+    (
+        "parkour_pick_place_2/default/place_box_on_table",
+        "parkour_pick_place_2.py",
+    ),
+    (
+        "under_table_pick_place/default/box_from_under_table",
+        "under_table_pick_place.py",
+    ),
+];
+
+/// The plans that skip their scene's intent and fail the check, by task.
+const FAILING: [(&str, &str); 6] = [
+    ("banana/default/grasp_banana", "banana_from_table.py"),
+    (
+        "parkour_pick_place_2/default/place_box_on_table",
+        "parkour_pick_place_2_from_floor.py",
+    ),
+    (
+        "parkour_pick_place_1/default/box_on_platform",
+        "parkour_pick_place_1_from_floor.py",
+    ),
+    (
+        "long_distance_pick_place/default/box_on_far_table",
+        "long_distance_pick_place_short_walk.py",
+    ),
+    (
+        "move_through_clutter/default/reach_exit",
+        "move_through_clutter_boxes_left.py",
+    ),
+    (
+        "under_table_pick_place/default/box_from_under_table",
+        "under_table_pick_place_no_pull_out.py",
+    ),
+];
+
+/// Variations the reference plans are tried on beside `default`: the mirror and the first
+/// five seeded draws (the search's first variations).
+const VARIATIONS: [&str; 6] = ["mirror", "v1", "v2", "v3", "v4", "v5"];
+
+/// `id` with its variation replaced by `variation`.
+fn on_variation(id: &str, variation: &str) -> String {
+    let mut parts: Vec<&str> = id.split('/').collect();
+    parts[1] = variation;
+    parts.join("/")
+}
+
+/// `src` with the step count of its last `walk(plan, N)` moved by `delta`; `None` when it has
+/// no walk or the count would drop below one.
+fn walk_steps_moved(src: &str, delta: i64) -> Option<String> {
+    let at = src.rfind("walk(plan, ")? + "walk(plan, ".len();
+    let len = src[at..].find(')')?;
+    let n: i64 = src[at..at + len].trim().parse().ok()?;
+    let m = n + delta;
+    (m >= 1).then(|| format!("{}{m}{}", &src[..at], &src[at + len..]))
+}
+
+/// The prefix property of the verdict: when the check names mode k, the check of modes
+/// 0..k-1 alone is feasible and that of modes 0..k fails at k. Returns k.
+fn failing_mode_is_the_first_infeasible_prefix(id: &str, plan: &ContactPlan, r: &Report) -> usize {
+    let t = task(id);
+    let model = robots::g1::model();
+    let k = r.failed_mode.expect("a failing mode");
+    if k > 0 {
+        let before = solver::ik::check_upto(&t.scene, &model, plan, k - 1, &Settings::default());
+        assert!(
+            before.feasible,
+            "{id}: the check names mode {k}, but modes 0..{} alone fail: {}",
+            k - 1,
+            before.feedback
+        );
+    }
+    let at = solver::ik::check_upto(&t.scene, &model, plan, k, &Settings::default());
+    assert_eq!(
+        (at.feasible, at.failed_mode),
+        (false, Some(k)),
+        "{id}: the check names mode {k}, but modes 0..{k} alone: {}",
+        at.feedback
+    );
+    eprintln!(
+        "{id}: modes 0..{k} fail at mode {k}, modes 0..{} pass",
+        k.max(1) - 1
+    );
+    k
+}
+
+/// Over every failing fixture and every reference plan the check fails on a variation, the
+/// failing mode named is the first whose prefix fails: the feedback sends a repair to the
+/// mode that blocks the plan, not to an earlier one the local solver missed from one start.
+#[test]
+#[ignore = "slow: about 60 checks of failing plans, 10 to 15 minutes in the test build"]
+fn the_failing_mode_is_the_first_infeasible_prefix() {
+    let mut cases: Vec<(String, String)> = FAILING
+        .iter()
+        .map(|(id, f)| (id.to_string(), fixture(f)))
+        .collect();
+    for (id, f) in REFERENCE {
+        for v in VARIATIONS {
+            cases.push((on_variation(id, v), fixture(f)));
+        }
+    }
+    let mut failing = 0;
+    for (id, src) in &cases {
+        let (plan, r) = run_source(id, "", src);
+        if r.feasible {
+            continue;
+        }
+        failing += 1;
+        failing_mode_is_the_first_infeasible_prefix(id, &plan, &r);
+    }
+    // Every failing fixture is among them.
+    assert!(failing >= FAILING.len(), "{failing} failing plans");
+}
+
+/// The false-negative rate of the check on plans some start shows feasible: the reference
+/// plans on the default scene, the mirror and v1..v5, and on the default scene with one step
+/// more and one less in their last walk, where the variation's start can be held (`check_upto` 0).
+/// A plan counts as feasible when the check or the bisection check before it
+/// ([`solver::ik::check_by_bisection`]) finds it so; a false negative is one the check fails.
+/// Prints both checks' rates; the check's must stay at or under 5 %.
+#[test]
+#[ignore = "slow: about 150 checks, 15 to 30 minutes in the test build"]
+fn false_negatives_on_feasible_variants() {
+    let model = robots::g1::model();
+    let (mut feasible, mut fn_new, mut fn_old, mut skipped) = (0, 0, 0, 0);
+    for (id, f) in REFERENCE {
+        let src = fixture(f);
+        for v in std::iter::once("default").chain(VARIATIONS) {
+            let vid = on_variation(id, v);
+            let t = task(&vid);
+            // The step counts moved on the default scene only: the variations' jitter already
+            // moves where the walks must go.
+            let moved = |d: i64| walk_steps_moved(&src, d).filter(|_| v == "default");
+            let variants = [
+                ("as written", Some(src.clone())),
+                ("one step more", moved(1)),
+                ("one step less", moved(-1)),
+            ];
+            for (what, s) in variants {
+                let Some(s) = s else { continue };
+                let Ok((plan, _)) = evaluate(&t.scene, &s, &Limits::default()) else {
+                    continue;
+                };
+                if !scenes::rules::check(&t.scene, &plan).is_empty() {
+                    continue;
+                }
+                let start =
+                    solver::ik::check_upto(&t.scene, &model, &plan, 0, &Settings::default());
+                if !start.feasible {
+                    skipped += 1;
+                    eprintln!("{vid} {what}: start not held ({})", start.feedback);
+                    continue;
+                }
+                let new = check(&t.scene, &model, &plan, &Settings::default());
+                let old =
+                    solver::ik::check_by_bisection(&t.scene, &model, &plan, &Settings::default());
+                eprintln!(
+                    "{vid} {what}: check {} ({:?}, {:.2} s), bisection {} ({:?}, {:.2} s)",
+                    new.feasible,
+                    new.failed_mode,
+                    new.solve_time,
+                    old.feasible,
+                    old.failed_mode,
+                    old.solve_time
+                );
+                if new.feasible || old.feasible {
+                    feasible += 1;
+                    fn_new += usize::from(!new.feasible);
+                    fn_old += usize::from(!old.feasible);
+                }
+            }
+        }
+    }
+    let rate = |n: usize| 100.0 * n as f64 / feasible.max(1) as f64;
+    eprintln!(
+        "{feasible} feasible variants ({skipped} skipped: start not held); false negatives: check {fn_new} ({:.1} %), bisection {fn_old} ({:.1} %)",
+        rate(fn_new),
+        rate(fn_old)
+    );
+    assert!(feasible > 0);
+    assert!(rate(fn_new) <= 5.0, "false negatives {:.1} %", rate(fn_new));
+}
