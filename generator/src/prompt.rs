@@ -10,12 +10,6 @@ use scenes::{ContactValue, Task};
 /// Role, notation, rules, language subset, helpers, patterns, reasoning, order, format, feedback.
 pub const PREAMBLE: &str = include_str!("prompt/preamble.txt");
 
-/// Python's repr of a float (`1.5`, `0.7`, `0.1325`, `2.0`).
-fn py_float(x: f64) -> String {
-    let x = if x == 0.0 { 0.0 } else { x };
-    format!("{x:?}")
-}
-
 /// Fixed decimals, never printing `-0.00`.
 fn fixed(x: f64, digits: usize) -> String {
     let s = format!("{x:.digits$}");
@@ -29,13 +23,39 @@ fn fixed(x: f64, digits: usize) -> String {
     }
 }
 
+/// Whether `x` is a whole number of `step`s (to a nanometre-scale tolerance: scene values
+/// go through f64 arithmetic when a variation moves them).
+fn on_step(x: f64, step: f64) -> bool {
+    let n = x / step;
+    (n - n.round()).abs() < 1e-6
+}
+
+/// A position in metres to the millimetre, in the paper's style: whole centimetres with two
+/// decimals (`-1.00`, `0.77`), others with three (`0.155`, `-0.712`), so that a variation's
+/// jitter shows and no value prints 16 digits.
+fn length(x: f64) -> String {
+    fixed(x, if on_step(x, 0.01) { 2 } else { 3 })
+}
+
+/// A size (half-extent) in metres as Python prints a float, to the millimetre; a size the
+/// scene states to the tenth of a millimetre (the paper's box, 0.1325) prints as stated.
+fn size(x: f64) -> String {
+    let s = fixed(x, if on_step(x, 1e-4) { 4 } else { 3 });
+    let s = s.trim_end_matches('0');
+    if s.ends_with('.') {
+        format!("{s}0")
+    } else {
+        s.to_string()
+    }
+}
+
+/// An angle given in radians, printed in degrees to 0.1 deg.
+fn degrees(rad: f64) -> String {
+    fixed(rad.to_degrees(), 1)
+}
+
 fn xyz2(v: [f64; 3]) -> String {
-    format!(
-        "[{}, {}, {}]",
-        fixed(v[0], 2),
-        fixed(v[1], 2),
-        fixed(v[2], 2)
-    )
+    format!("[{}, {}, {}]", length(v[0]), length(v[1]), length(v[2]))
 }
 
 /// The goal line of one required channel, in the paper's format.
@@ -125,8 +145,8 @@ pub fn task_section(task: &Task) -> String {
     let _ = writeln!(s, "  robot base: xyz={}", xyz2(scene.robot.base_xyz));
     for o in &scene.objects {
         let size: Vec<String> = match o.shape {
-            Shape::Floor { half } => half.iter().map(|x| py_float(*x)).collect(),
-            Shape::Box { half } => half.iter().map(|x| py_float(*x)).collect(),
+            Shape::Floor { half } => half.iter().map(|x| size(*x)).collect(),
+            Shape::Box { half } => half.iter().map(|x| size(*x)).collect(),
         };
         let _ = writeln!(
             s,
@@ -140,8 +160,8 @@ pub fn task_section(task: &Task) -> String {
     if scene.robot.base_yaw != 0.0 {
         let _ = writeln!(
             s,
-            "  robot base yaw: {} rad (0 faces +x)",
-            fixed(scene.robot.base_yaw, 3)
+            "  robot base yaw: {} deg (0 faces +x, positive turns toward +y)",
+            degrees(scene.robot.base_yaw)
         );
     }
 
@@ -377,13 +397,68 @@ Movable objects (each needs its own channel): "white_box""#;
         }
     }
 
+    /// On a seeded variation every position, size and the base yaw is jittered off the
+    /// file's round numbers: lengths print to the millimetre (at most three decimals, within
+    /// half a millimetre of the scene's value) and the yaw in degrees to 0.1 deg (within
+    /// 0.05 deg).
+    #[test]
+    fn a_variation_prints_lengths_to_the_millimetre_and_angles_to_a_tenth_of_a_degree() {
+        let lib = SceneLibrary::builtin().unwrap();
+        let task = lib
+            .task(&TaskId::parse("parkour_pick_place_2/v1/place_box_on_table").unwrap())
+            .unwrap();
+        let scene = &task.scene;
+        let text = render(&task);
+        let numbers = |line: &str, key: &str| -> Vec<String> {
+            let at = line.find(key).map(|i| i + key.len()).expect("key");
+            let end = line[at..].find(']').expect("list end") + at;
+            line[at..end].split(", ").map(str::to_string).collect()
+        };
+        let decimals = |n: &str| n.split('.').nth(1).map_or(0, str::len);
+        let mut checked = 0;
+        let mut jittered = 0;
+        for o in &scene.objects {
+            let line = text
+                .lines()
+                .find(|l| l.starts_with(&format!("  {} (", o.name)))
+                .expect("object line");
+            let half = o.shape.half_extents();
+            let printed = numbers(line, "xyz=[")
+                .into_iter()
+                .zip(o.xyz)
+                .chain(numbers(line, "size=[").into_iter().zip(half));
+            for (p, x) in printed {
+                assert!(decimals(&p) <= 3, "{line}: {p}");
+                let v: f64 = p.parse().expect("a number");
+                assert!((v - x).abs() <= 5e-4 + 1e-12, "{line}: {p} for {x}");
+                jittered += usize::from(!on_step(x, 1e-4));
+                checked += 1;
+            }
+        }
+        // The draw moved values off the file's grid: the rounding was exercised.
+        assert!(jittered > 0 && checked > 0, "{jittered} of {checked}");
+        let yaw = text
+            .lines()
+            .find_map(|l| l.strip_prefix("  robot base yaw: "))
+            .expect("a yawed base prints its yaw");
+        let deg = yaw.split(' ').next().unwrap();
+        assert!(decimals(deg) == 1, "{yaw}");
+        let v: f64 = deg.parse().unwrap();
+        assert!(
+            (v - scene.robot.base_yaw.to_degrees()).abs() <= 0.05 + 1e-9,
+            "{yaw}"
+        );
+    }
+
     #[test]
     fn floats_print_like_python() {
-        assert_eq!(py_float(1.5), "1.5");
-        assert_eq!(py_float(2.0), "2.0");
-        assert_eq!(py_float(0.1325), "0.1325");
-        assert_eq!(py_float(-0.0), "0.0");
+        assert_eq!(size(1.5), "1.5");
+        assert_eq!(size(-0.0), "0.0");
         assert_eq!(fixed(-0.0001, 2), "0.00");
         assert_eq!(fixed(-1.0, 2), "-1.00");
+        assert_eq!(
+            (size(2.0), size(0.1325), size(0.13634987)),
+            ("2.0".into(), "0.1325".into(), "0.136".into())
+        );
     }
 }
