@@ -8,6 +8,10 @@
 //! each plan n times and reports the fastest (the check is deterministic; the machine's
 //! speed is not). The `factors` column counts the KKT factorisations of all the check's QPs
 //! (each interior point's start and iterations): the work, as reproducible as the verdict.
+//! Each plan is also checked by the check before the prefix verdict
+//! ([`solver::ik::check_by_bisection`], the `old` columns), and the failing and the feasible
+//! checks are summed up apart, old and new side by side, against issue 49's targets (failing:
+//! median <= 2 s, max <= 10 s; feasible: median <= 0.3 s, max <= 5 s).
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -15,7 +19,7 @@ use std::time::Instant;
 use scenes::program::{Limits, evaluate};
 use scenes::{SceneLibrary, TaskId};
 use solver::ik::problem::Problem;
-use solver::ik::{Settings, Weights, check, guess, plan as layout};
+use solver::ik::{Report, Settings, Weights, check, check_by_bisection, guess, plan as layout};
 
 /// Linearisations timed per plan.
 const LIN_REPEATS: usize = 10;
@@ -79,9 +83,11 @@ fn main() {
     let model = robots::g1::model();
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/plans");
     let (mut times, mut reference_times) = (Vec::new(), Vec::new());
+    // (new time s, old time s) of the plans the check finds feasible, and of those it fails.
+    let (mut feasible, mut failing) = (Vec::new(), Vec::new());
     println!(
-        "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8} {:>8} {:>7}",
-        "plan", "modes", "verdict", "solves", "QPs", "factors", "time s", "lin ms"
+        "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8} {:>8} {:>7} {:>9} {:>7}",
+        "plan", "modes", "verdict", "solves", "QPs", "factors", "time s", "lin ms", "old", "old s"
     );
     let only = std::env::var("BENCH_PLAN").unwrap_or_default();
     for (id, file) in PLANS.iter().filter(|(_, f)| f.contains(only.as_str())) {
@@ -102,11 +108,15 @@ fn main() {
             .ok()
             .and_then(|v| v.parse().ok())
             .unwrap_or(1);
-        let mut r = check(&task.scene, &model, &plan, &settings);
-        for _ in 1..repeats {
-            let again = check(&task.scene, &model, &plan, &settings);
-            r.solve_time = r.solve_time.min(again.solve_time);
-        }
+        let fastest = |f: &dyn Fn() -> Report| {
+            let mut r = f();
+            for _ in 1..repeats {
+                r.solve_time = r.solve_time.min(f().solve_time);
+            }
+            r
+        };
+        let r = fastest(&|| check(&task.scene, &model, &plan, &settings));
+        let old = fastest(&|| check_by_bisection(&task.scene, &model, &plan, &settings));
         let problem = Problem::new(
             &task.scene,
             &model,
@@ -119,22 +129,32 @@ fn main() {
             std::hint::black_box(problem.linearize(&start));
         }
         let lin_ms = t0.elapsed().as_secs_f64() * 1e3 / LIN_REPEATS as f64;
-        let verdict = if r.feasible {
-            "feasible".to_string()
-        } else {
-            format!("fails@{}", r.failed_mode.unwrap_or(0))
+        let verdict = |r: &Report| {
+            if r.feasible {
+                "feasible".to_string()
+            } else {
+                format!("fails@{}", r.failed_mode.unwrap_or(0))
+            }
         };
         println!(
-            "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8} {:>8.2} {:>7.2}",
+            "{:<58} {:>6} {:>9} {:>6} {:>7} {:>8} {:>8.2} {:>7.2} {:>9} {:>7.2}",
             format!("{id} {file}"),
             r.modes,
-            verdict,
+            verdict(&r),
             r.solves,
             r.iterations,
             r.factorisations,
             r.solve_time,
-            lin_ms
+            lin_ms,
+            verdict(&old),
+            old.solve_time
         );
+        if r.feasible {
+            &mut feasible
+        } else {
+            &mut failing
+        }
+        .push((r.solve_time, old.solve_time));
         times.push((r.solve_time, r.factorisations));
         // A reference plan is the scene's own file; the others skip its intent.
         if id
@@ -147,6 +167,33 @@ fn main() {
     }
     summary("reference plans", reference_times);
     summary("all plans", times);
+    side_by_side("failing checks", &failing, (2.0, 10.0));
+    side_by_side("feasible checks", &feasible, (0.3, 5.0));
+}
+
+/// Median (the mean of the middle two for an even count) and max of `times`.
+fn median_max(mut times: Vec<f64>) -> Option<(f64, f64)> {
+    times.sort_by(f64::total_cmp);
+    let n = times.len();
+    let last = *times.last()?;
+    Some((0.5 * (times[(n - 1) / 2] + times[n / 2]), last))
+}
+
+/// Prints the median and max of the new and the old times of `runs` (new s, old s) against
+/// the `targets` (median, max) s.
+fn side_by_side(what: &str, runs: &[(f64, f64)], (median_target, max_target): (f64, f64)) {
+    let new = median_max(runs.iter().map(|r| r.0).collect());
+    let old = median_max(runs.iter().map(|r| r.1).collect());
+    let (Some((m, x)), Some((om, ox))) = (new, old) else {
+        return;
+    };
+    let met = |v: f64, t: f64| if v <= t { "met" } else { "MISSED" };
+    println!(
+        "{what} ({}): median {m:.2} s (old {om:.2} s; target <= {median_target} s: {}), max {x:.2} s (old {ox:.2} s; target <= {max_target} s: {})",
+        runs.len(),
+        met(m, median_target),
+        met(x, max_target)
+    );
 }
 
 /// Prints the median (the mean of the middle two for an even count) and max of the times,
@@ -156,11 +203,10 @@ fn summary(what: &str, runs: Vec<(f64, usize)>) {
         return;
     }
     let factors: usize = runs.iter().map(|r| r.1).sum();
-    let mut times: Vec<f64> = runs.iter().map(|r| r.0).collect();
-    times.sort_by(f64::total_cmp);
-    let n = times.len();
-    let median = 0.5 * (times[(n - 1) / 2] + times[n / 2]);
-    let max = times[n - 1];
+    let n = runs.len();
+    let Some((median, max)) = median_max(runs.iter().map(|r| r.0).collect()) else {
+        return;
+    };
     println!(
         "{what} ({n}): median {median:.2} s (target < 0.3 s: {}), max {max:.2} s (target < 1 s: {}), {factors} factorisations",
         if median < 0.3 { "met" } else { "MISSED" },
