@@ -907,15 +907,18 @@ fn the_failing_mode_is_the_first_infeasible_prefix() {
 
 /// The false-negative rate of the check on plans some start shows feasible: the reference
 /// plans on the default scene, the mirror and v1..v5, and on the default scene with one step
-/// more and one less in their last walk, where the variation's start can be held (`check_upto` 0).
-/// A plan counts as feasible when the check or the bisection check before it
-/// ([`solver::ik::check_by_bisection`]) finds it so; a false negative is one the check fails.
-/// Prints both checks' rates; the check's must stay at or under 5 %.
+/// more and one less in their last walk, where the variation's start can be held
+/// (`check_upto` 0). A plan counts as feasible when the check or the whole-plan check
+/// ([`solver::ik::check_whole_plan`]: no sequential pass, the solve from the plain guess
+/// first, other starts throughout) finds it so; a false negative is one the check fails.
+/// The check's whole-plan verdict is the bisection check's ([`solver::ik::check_by_bisection`])
+/// by construction, so one rate serves both. Prints the rates; the check's must stay at or
+/// under 5 % (issue 49).
 #[test]
-#[ignore = "slow: about 150 checks, 15 to 30 minutes in the test build"]
+#[ignore = "slow: about 150 checks, 20 to 40 minutes in the test build"]
 fn false_negatives_on_feasible_variants() {
     let model = robots::g1::model();
-    let (mut feasible, mut fn_new, mut fn_old, mut skipped) = (0, 0, 0, 0);
+    let (mut feasible, mut failing, mut fn_new, mut fn_other, mut skipped) = (0, 0, 0, 0, 0);
     for (id, f) in REFERENCE {
         let src = fixture(f);
         for v in std::iter::once("default").chain(VARIATIONS) {
@@ -945,30 +948,32 @@ fn false_negatives_on_feasible_variants() {
                     continue;
                 }
                 let new = check(&t.scene, &model, &plan, &Settings::default());
-                let old =
-                    solver::ik::check_by_bisection(&t.scene, &model, &plan, &Settings::default());
+                let other =
+                    solver::ik::check_whole_plan(&t.scene, &model, &plan, &Settings::default());
                 eprintln!(
-                    "{vid} {what}: check {} ({:?}, {:.2} s), bisection {} ({:?}, {:.2} s)",
+                    "{vid} {what}: check {} ({:?}, {:.2} s), whole-plan check {} ({:?}, {:.2} s)",
                     new.feasible,
                     new.failed_mode,
                     new.solve_time,
-                    old.feasible,
-                    old.failed_mode,
-                    old.solve_time
+                    other.feasible,
+                    other.failed_mode,
+                    other.solve_time
                 );
-                if new.feasible || old.feasible {
+                if new.feasible || other.feasible {
                     feasible += 1;
                     fn_new += usize::from(!new.feasible);
-                    fn_old += usize::from(!old.feasible);
+                    fn_other += usize::from(!other.feasible);
+                } else {
+                    failing += 1;
                 }
             }
         }
     }
     let rate = |n: usize| 100.0 * n as f64 / feasible.max(1) as f64;
     eprintln!(
-        "{feasible} feasible variants ({skipped} skipped: start not held); false negatives: check {fn_new} ({:.1} %), bisection {fn_old} ({:.1} %)",
+        "{feasible} feasible variants, {failing} failed by both ({skipped} skipped: start not held); false negatives: check {fn_new} ({:.1} %), whole-plan check {fn_other} ({:.1} %)",
         rate(fn_new),
-        rate(fn_old)
+        rate(fn_other)
     );
     assert!(feasible > 0);
     assert!(rate(fn_new) <= 5.0, "false negatives {:.1} %", rate(fn_new));
