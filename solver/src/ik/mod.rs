@@ -296,8 +296,10 @@ fn check_by(
 ) -> Report {
     let t0 = Instant::now();
     let k = plan.modes.len();
-    let mut work = Work::default();
-    match search(scene, model, plan, k, settings, pass, &mut work) {
+    let mut solves = Solves::default();
+    let found = search(scene, model, plan, k, settings, pass, &mut solves);
+    let work = solves.work;
+    match found {
         Searched::Feasible(a) => feasible_report(scene, &a, k, work, t0),
         Searched::Infeasible {
             lo,
@@ -341,18 +343,16 @@ fn search(
     k: usize,
     settings: (&Settings, &Weights),
     pass: bool,
-    work: &mut Work,
+    solves: &mut Solves,
 ) -> Searched {
     let found = pass
-        .then(|| sequential_attempt(scene, model, plan, k, settings, work))
+        .then(|| sequential_attempt(scene, model, plan, k, settings, &mut solves.work))
         .flatten();
+    let mut attempt =
+        |n: usize, warm: Option<&State>| solves.attempt((scene, model, plan), n, settings, warm);
     let full = match found {
         Some(a) => a,
-        None => {
-            let full = attempt(scene, model, plan, k, settings, None);
-            work.add(&full);
-            full
-        }
+        None => attempt(k, None),
     };
     if full.status == Status::Feasible {
         return Searched::Feasible(full);
@@ -370,14 +370,12 @@ fn search(
         while hi - lo > 1 {
             let mid = (lo + hi) / 2;
             let warm = best_feasible.as_ref().map(|b| &b.state);
-            let mut a = attempt(scene, model, plan, mid, settings, warm);
-            work.add(&a);
+            let mut a = attempt(mid, warm);
             // A shorter prefix's solution knows nothing of the modes after it (a walk that
             // stayed put because nothing ahead called for going anywhere), so a probe that
             // fails from it gets the guess, which looks at the whole plan, too.
             if a.status != Status::Feasible && warm.is_some() {
-                let cold = attempt(scene, model, plan, mid, settings, None);
-                work.add(&cold);
+                let cold = attempt(mid, None);
                 if cold.status == Status::Feasible {
                     a = cold;
                 }
@@ -400,8 +398,7 @@ fn search(
         if failing_from == Some(lo) {
             break;
         }
-        let a = attempt(scene, model, plan, hi, settings, Some(&b.state));
-        work.add(&a);
+        let a = attempt(hi, Some(&b.state));
         if a.status != Status::Feasible {
             failing = a;
             break;
@@ -499,9 +496,10 @@ fn verdict(
     settings: (&Settings, &Weights),
 ) -> Report {
     let t0 = Instant::now();
-    let mut work = Work::default();
-    let (mut hint, mut failing) = match search(scene, model, plan, n, settings, true, &mut work) {
-        Searched::Feasible(a) => return feasible_report(scene, &a, n, work, t0),
+    // One set of solves for all the prefix searches: they repeat some of each other's.
+    let mut solves = Solves::default();
+    let (mut hint, mut failing) = match search(scene, model, plan, n, settings, true, &mut solves) {
+        Searched::Feasible(a) => return feasible_report(scene, &a, n, solves.work, t0),
         Searched::Infeasible {
             hi, failing, whole, ..
         } => (hi - 1, (hi, failing, whole)),
@@ -518,7 +516,7 @@ fn verdict(
         } else {
             (lo + hi) / 2
         };
-        match search(scene, model, plan, mid, settings, true, &mut work) {
+        match search(scene, model, plan, mid, settings, true, &mut solves) {
             Searched::Feasible(a) => {
                 lo = mid;
                 best = Some(a);
@@ -551,7 +549,7 @@ fn verdict(
         (n, lo, hi),
         &cause_from,
         best.as_ref(),
-        work,
+        solves.work,
         t0,
     )
 }
@@ -617,6 +615,46 @@ impl Work {
         self.iterations += a.iterations;
         self.factorisations += a.factorisations;
         self.solves += 1;
+    }
+}
+
+/// The solves of one check: what they cost, and each whole-prefix solve by its prefix length
+/// and warm start. The prefix searches of [`verdict`] repeat some of each other's solves (the
+/// probes from the plain guess above all); a solve is a deterministic function of those, so
+/// the repeat is read back instead of solved again, with the same verdict.
+#[derive(Default)]
+struct Solves {
+    work: Work,
+    /// (prefix length, the warm start's bits, the solve).
+    done: Vec<(usize, Option<Vec<u64>>, Attempt)>,
+}
+
+impl Solves {
+    /// [`attempt`] on the first `n` modes from `warm`, solved once.
+    fn attempt(
+        &mut self,
+        (scene, model, plan): (&Scene, &Model, &ContactPlan),
+        n: usize,
+        settings: (&Settings, &Weights),
+        warm: Option<&State>,
+    ) -> Attempt {
+        // The shapes first, so that two starts cannot share their numbers split otherwise.
+        let bits = warm.map(|w| {
+            let shapes = [w.q.len(), w.phase.len(), w.obj.len()].map(|l| l as u64);
+            let values = w.q.iter().chain(&w.phase).flatten();
+            let values = values.chain(w.obj.iter().flatten().flatten());
+            shapes
+                .into_iter()
+                .chain(values.map(|x| x.to_bits()))
+                .collect::<Vec<u64>>()
+        });
+        if let Some((_, _, a)) = self.done.iter().find(|(m, b, _)| *m == n && *b == bits) {
+            return a.clone();
+        }
+        let a = attempt(scene, model, plan, n, settings, warm);
+        self.work.add(&a);
+        self.done.push((n, bits, a.clone()));
+        a
     }
 }
 

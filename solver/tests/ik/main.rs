@@ -881,7 +881,7 @@ fn failing_mode_is_the_first_infeasible_prefix(id: &str, plan: &ContactPlan, r: 
 /// failing mode named is the first whose prefix fails: the feedback sends a repair to the
 /// mode that blocks the plan, not to an earlier one the local solver missed from one start.
 #[test]
-#[ignore = "slow: about 60 checks of failing plans, 10 to 15 minutes in the test build"]
+#[ignore = "slow: 18 failing plans, each checked whole and on two prefixes: 19 min in the test build"]
 fn the_failing_mode_is_the_first_infeasible_prefix() {
     let mut cases: Vec<(String, String)> = FAILING
         .iter()
@@ -915,7 +915,7 @@ fn the_failing_mode_is_the_first_infeasible_prefix() {
 /// by construction, so one rate serves both. Prints the rates; the check's must stay at or
 /// under 5 % (issue 49).
 #[test]
-#[ignore = "slow: about 150 checks, 20 to 40 minutes in the test build"]
+#[ignore = "slow: 70 variants, each checked twice: 22 min in the test build"]
 fn false_negatives_on_feasible_variants() {
     let model = robots::g1::model();
     let (mut feasible, mut failing, mut fn_new, mut fn_other, mut skipped) = (0, 0, 0, 0, 0);
