@@ -325,7 +325,10 @@ pub fn mutate(parent: &str, feedback: &str, ctx: &Context, rng: &mut Rng) -> Opt
     // far (box_stacking's root: one step more and it is flat).
     // The TO's "reach of left_ee in mode 3, violated by 0.05": a palm short of its place
     // at the knots (the long carry's root stops one step short of the box).
+    // The check's "box cannot be set down on table top: 0.6 m away": the carry stopped short
+    // of the support.
     let short = f.contains("short")
+        || f.contains("cannot be set down")
         || f.contains("reach of")
         || f.contains("cannot reach")
         || f.contains("out of reach")
