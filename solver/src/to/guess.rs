@@ -42,6 +42,15 @@ fn lerp_obj(a: &KnotOut, b: &KnotOut, s: f64) -> Vec<[f64; 4]> {
         .collect()
 }
 
+/// The farthest any object moves between two check knots, m.
+fn object_travel(x: &KnotOut, y: &KnotOut) -> f64 {
+    x.objects
+        .iter()
+        .zip(&y.objects)
+        .map(|((_, u), (_, w))| Vec3::new(u[0] - w[0], u[1] - w[1], u[2] - w[2]).norm())
+        .fold(0.0, f64::max)
+}
+
 /// The warm start of `p` from the check's `report` (feasible, over the same plan). `None`
 /// when the two layouts' phases do not correspond.
 pub fn warm_start(p: &Problem, report: &Report) -> Option<State> {
@@ -85,27 +94,42 @@ pub fn warm_start(p: &Problem, report: &Report) -> Option<State> {
         q.push(lerp_q(p, &from.q, &to.q, u));
         obj.push(lerp_obj(from, to, u));
     }
-    for (m, tm) in t.iter_mut().enumerate() {
-        let (a, _, b) = at(m)?;
-        let (qa, qb) = (&knots[a].q, &knots[b].q);
-        let base =
-            ((qb[0] - qa[0]).powi(2) + (qb[1] - qa[1]).powi(2) + (qb[2] - qa[2]).powi(2)).sqrt();
-        let joints = qa[7..]
-            .iter()
-            .zip(&qb[7..])
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f64::max);
-        let objects = knots[a]
-            .objects
-            .iter()
-            .zip(&knots[b].objects)
-            .map(|((_, x), (_, y))| Vec3::new(x[0] - y[0], x[1] - y[1], x[2] - y[2]).norm())
-            .fold(0.0, f64::max);
-        *tm = (base / BASE_SPEED)
+    // Each mode moves through its check knots a → mid → b, each leg over half its
+    // intervals: the interior point's modes last long enough for the faster leg at the
+    // guessed speeds. The SQP keeps the net change a → b its settings were tuned on (from the
+    // legs it no longer converges the whole climb: a sole 1 cm off at mode 8); it goes when
+    // the interior point replaces it.
+    let model = p.kin.model;
+    let mut d = vec![0.0; model.nv];
+    let mut leg = |x: &KnotOut, y: &KnotOut| -> f64 {
+        robots::config::difference(model, &x.q, &y.q, &mut d);
+        let base = Vec3::new(d[0], d[1], d[2]).norm();
+        let turn = Vec3::new(d[3], d[4], d[5]).norm();
+        let joints = d[6..].iter().fold(turn, |a, x| a.max(x.abs()));
+        (base / BASE_SPEED)
             .max(joints / JOINT_SPEED)
-            .max(objects / BASE_SPEED)
-            .max(SHORTEST)
-            .clamp(p.settings.t_min, p.settings.t_max);
+            .max(object_travel(x, y) / BASE_SPEED)
+    };
+    let legs = p.settings.method == super::Method::InteriorPoint;
+    for (m, tm) in t.iter_mut().enumerate() {
+        let (a, mid, b) = at(m)?;
+        let time = if legs {
+            2.0 * leg(&knots[a], &knots[mid]).max(leg(&knots[mid], &knots[b]))
+        } else {
+            let (qa, qb) = (&knots[a].q, &knots[b].q);
+            let base =
+                ((qb[0] - qa[0]).powi(2) + (qb[1] - qa[1]).powi(2) + (qb[2] - qa[2]).powi(2))
+                    .sqrt();
+            let joints = qa[7..]
+                .iter()
+                .zip(&qb[7..])
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f64::max);
+            (base / BASE_SPEED)
+                .max(joints / JOINT_SPEED)
+                .max(object_travel(&knots[a], &knots[b]) / BASE_SPEED)
+        };
+        *tm = time.max(SHORTEST).clamp(p.settings.t_min, p.settings.t_max);
     }
     if report.phases.len() != p.kin.layout.phases.len() {
         return None;
@@ -126,8 +150,6 @@ pub fn warm_start(p: &Problem, report: &Report) -> Option<State> {
         f: p.forces.iter().map(|f| vec![[0.0; 3]; f.len()]).collect(),
         t,
     };
-    let model = p.kin.model;
-    let mut d = vec![0.0; nv];
     for k in 0..nk.saturating_sub(1) {
         let dt = p.dt(&st, k);
         robots::config::difference(model, &st.kin.q[k], &st.kin.q[k + 1], &mut d);
