@@ -354,11 +354,11 @@ fn a_killed_sweep_resumes_and_two_shards_union_to_the_uninterrupted_dataset() {
         .spawn()
         .expect("starts");
     let t0 = Instant::now();
-    while !c
-        .join("searches")
-        .read_dir()
-        .is_ok_and(|mut d| d.next().is_some())
-    {
+    // A saved state (`searches/<id>.json`), not the temporary file its atomic write renames:
+    // killed before the rename, the sweep has begun nothing and starts afresh.
+    while !c.join("searches").read_dir().is_ok_and(|mut d| {
+        d.any(|e| e.is_ok_and(|e| e.path().extension().is_some_and(|x| x == "json")))
+    }) {
         assert!(
             t0.elapsed() < Duration::from_secs(120),
             "no search state was saved"

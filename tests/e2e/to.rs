@@ -133,7 +133,11 @@ fn the_builtin_searchs_first_ppp2_child_is_valid() {
         d,
     ]);
     assert_eq!(v["stop"], "nodes", "{v}");
-    assert_eq!((v["nodes"].as_u64(), v["valid"].as_u64()), (Some(1), Some(1)), "{v}");
+    assert_eq!(
+        (v["nodes"].as_u64(), v["valid"].as_u64()),
+        (Some(1), Some(1)),
+        "{v}"
+    );
     let first = v["first_valid_node"].as_u64().expect("a first valid node");
     let rows = datasets::nodes::read_summary(
         &dir.join("meta/nodes/parkour_pick_place_2.default.place_box_on_table.s0.parquet"),
