@@ -352,8 +352,8 @@ struct System {
     weight: Vec<f64>,
     /// Per equality row, the row.
     eq_row: Vec<usize>,
-    /// Per row with slacks, the `b` of its condensation ([`condense`]).
-    b: Vec<f64>,
+    /// Per row with slacks, its condensation's weight and `b` ([`condense`]).
+    cond: Vec<(f64, f64)>,
     stage: Vec<Option<usize>>,
     /// The condensed rows' contributions to the right-hand side, `Σ a w (b − c)`.
     ineq_rhs: Vec<f64>,
@@ -378,7 +378,7 @@ fn assemble<P: Nlp, S>(
         le: Vec::new(),
         weight: Vec::new(),
         eq_row: Vec::new(),
-        b: vec![0.0; pt.rows.len()],
+        cond: vec![(0.0, 0.0); pt.rows.len()],
         stage: (0..n).map(|i| p.stage(i)).collect(),
         ineq_rhs: vec![0.0; n],
         damping: (0..n).map(|i| damping * p.damping_scale(i)).collect(),
@@ -400,7 +400,7 @@ fn assemble<P: Nlp, S>(
             continue;
         }
         let (w, b) = condense(pt.kinds[r], &sl[r], mu, pt.prices[r]);
-        sys.b[r] = b;
+        sys.cond[r] = (w, b);
         for &(i, a) in &row.jac {
             sys.ineq_rhs[i] += a * w * (b - c);
         }
@@ -455,8 +455,8 @@ fn unpack<S>(sys: &System, pt: &Point<S>, sl: &[Slack], mu: f64, sol: &[f64]) ->
         let (rp, rn) = pt.prices[r];
         let s = &sl[r];
         let jd: f64 = row.jac.iter().map(|&(i, a)| a * dx[i]).sum();
-        let (w, _) = condense(kind, s, mu, pt.prices[r]);
-        let l = w * (sys.b[r] - row.value - jd);
+        let (w, b) = sys.cond[r];
+        let l = w * (b - row.value - jd);
         let d = &mut ds[r];
         d.p = (mu / s.p - rp - l) * s.p / s.zp;
         d.zp = (mu - s.p * s.zp - s.zp * d.p) / s.p;
@@ -539,7 +539,7 @@ fn trial_slacks<S, T>(
     slacks(trial, &moved, mu, floor)
 }
 
-/// Prints the hard rows' violation per row family (L1 sum, largest, count), for tracing.
+/// Prints the rows' violation per row family (L1 sum, largest, count), for tracing.
 fn trace_families<S>(pt: &Point<S>) {
     let mut fam: std::collections::BTreeMap<String, (f64, f64, usize)> = Default::default();
     for (r, row) in pt.rows.iter().enumerate() {
@@ -571,11 +571,13 @@ fn trace_families<S>(pt: &Point<S>) {
     }
 }
 
-/// A trial the line search accepted: the point, its slacks, its step length, whether it
+/// A trial the line search accepted: the point, its slacks and violation, its step length, whether it
 /// augments the filter, and the slack steps it took (a correction's or the step's).
 struct Accepted<S> {
     trial: Point<S>,
     slacks: Vec<Slack>,
+    /// Its rows' violation θ.
+    theta: f64,
     alpha: f64,
     augment: bool,
     ds: Vec<Slack>,
@@ -831,6 +833,7 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
                 accepted = Some(Accepted {
                     trial,
                     slacks: st,
+                    theta: theta_t,
                     alpha,
                     augment,
                     ds: step.ds.clone(),
@@ -865,6 +868,7 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
                         accepted = Some(Accepted {
                             trial,
                             slacks: st,
+                            theta: theta_t,
                             alpha: a_soc,
                             augment,
                             ds: soc.ds,
@@ -879,6 +883,7 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
         let Some(Accepted {
             trial,
             slacks: st,
+            theta: theta_t,
             alpha,
             augment,
             ds,
@@ -926,7 +931,6 @@ pub fn solve<P: Nlp>(p: &P, state: P::State, settings: &Settings) -> Outcome<P::
         // the model (a shorter step meets the same fraction of the boundary).
         // One the filter took although the rows' violation grew (its linearisation predicts
         // a fall to (1 − α) θ) reached past where the model holds too.
-        let theta_t = measures(&trial, &st, mu, cost_scale).0;
         let model_held = theta_t <= theta.max(settings.tol);
         if alpha < alpha_max || !model_held {
             damping = (damping * 4.0).min(MAX_DAMPING);
